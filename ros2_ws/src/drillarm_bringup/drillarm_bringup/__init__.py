@@ -1,0 +1,1 @@
+"""drillarm launcher, MCAP recorder node, bag replay analysis and the paper reproduction."""

@@ -1,0 +1,26 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'drillarm_msgs_py'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='drillarm maintainers',
+    maintainer_email='maintainers@drillarm.org',
+    description='drillarm graph contract: topic names, QoS, common_interfaces message mapping, units and conversions.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            
+        ],
+    },
+)

@@ -1,0 +1,95 @@
+#!/usr/bin/env bash
+# Bootstrap a fresh machine: .venv with CPython 3.12, pinned deps, colcon build.
+# Sourced by run.sh and test.sh. Idempotent: when requirements.txt and ros2_ws/src are
+# unchanged since the last run it only sources the environment (well under 5 s).
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="$ROOT/.venv"
+STAMP_DIR="$VENV/.drillarm"
+
+say() { echo "[bootstrap] $*" >&2; }
+
+find_python312() {
+  # 1) an explicit choice, 2) python3.12 on PATH (Ubuntu 24.04), 3) pyenv's 3.12.x.
+  if [[ -n "${DRILLARM_PYTHON:-}" ]]; then echo "$DRILLARM_PYTHON"; return 0; fi
+  if command -v python3.12 >/dev/null 2>&1 && python3.12 -c 'import sys; assert sys.version_info[:2]==(3,12)' 2>/dev/null; then
+    command -v python3.12; return 0
+  fi
+  if command -v pyenv >/dev/null 2>&1; then
+    local v
+    v="$(pyenv versions --bare 2>/dev/null | grep -E '^3\.12(\.[0-9]+)?$' | sort -V | tail -n1 || true)"
+    if [[ -n "$v" ]]; then echo "$(pyenv root)/versions/$v/bin/python3.12"; return 0; fi
+  fi
+  for p in /usr/bin/python3.12 /usr/local/bin/python3.12; do
+    [[ -x "$p" ]] && { echo "$p"; return 0; }
+  done
+  return 1
+}
+
+ensure_venv() {
+  if [[ ! -x "$VENV/bin/python" ]] || ! "$VENV/bin/python" -c 'import sys; assert sys.version_info[:2]==(3,12)' 2>/dev/null; then
+    local py
+    if ! py="$(find_python312)"; then
+      cat >&2 <<'MSG'
+[bootstrap] ERROR: CPython 3.12 is required (the ROS 2 Jazzy wheels on PyPI are built for 3.12 only).
+  Ubuntu 24.04:  sudo apt-get install python3.12 python3.12-venv
+  pyenv:         pyenv install 3.12
+  or point DRILLARM_PYTHON at a python3.12 executable and run again.
+MSG
+      exit 2
+    fi
+    say "creating .venv with $py"
+    rm -rf "$VENV"
+    "$py" -m venv "$VENV"
+    "$VENV/bin/python" -m pip install -q --upgrade pip
+  fi
+  mkdir -p "$STAMP_DIR"
+  local want have
+  want="$(sha256sum "$ROOT/requirements.txt" | cut -d' ' -f1)"
+  have="$(cat "$STAMP_DIR/requirements.sha" 2>/dev/null || true)"
+  if [[ "$want" != "$have" ]]; then
+    say "installing pinned dependencies (requirements.txt)"
+    "$VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$ROOT/requirements.txt"
+    echo "$want" > "$STAMP_DIR/requirements.sha"
+    rm -f "$STAMP_DIR/build.sha"
+  fi
+}
+
+src_hash() {
+  # Only what colcon turns into the install tree: package metadata, setup files, data
+  # files and the list of modules (symlink install makes module edits live).
+  (cd "$ROOT/ros2_ws/src" && find . -type f \( -name package.xml -o -name setup.py -o -name setup.cfg \
+      -o -name '*.yaml' -o -name 'resource' -o -path '*/resource/*' -o -name '*.py' \) -printf '%p\n' | sort;
+   cd "$ROOT/ros2_ws/src" && cat $(find . -type f \( -name package.xml -o -name setup.py -o -name setup.cfg \) | sort)) \
+    | sha256sum | cut -d' ' -f1
+}
+
+ensure_build() {
+  local want have
+  want="$(src_hash)"
+  have="$(cat "$STAMP_DIR/build.sha" 2>/dev/null || true)"
+  if [[ "$want" != "$have" || ! -f "$ROOT/ros2_ws/install/setup.bash" ]]; then
+    say "colcon build (ros2_ws)"
+    (cd "$ROOT/ros2_ws" && PATH="$VENV/bin:$PATH" "$VENV/bin/colcon" build --symlink-install \
+        --event-handlers console_cohesion- summary- >"$STAMP_DIR/colcon.log" 2>&1) || {
+      cat "$STAMP_DIR/colcon.log" >&2; say "ERROR: colcon build failed"; exit 3; }
+    echo "$want" > "$STAMP_DIR/build.sha"
+  fi
+}
+
+activate() {
+  # shellcheck disable=SC1091
+  source "$VENV/bin/activate"
+  set +u
+  # shellcheck disable=SC1091
+  source "$ROOT/ros2_ws/install/setup.bash"
+  set -u
+  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+  export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+  export PYTHONDONTWRITEBYTECODE="${PYTHONDONTWRITEBYTECODE:-}"
+  export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$VENV/.numba_cache}"
+}
+
+ensure_venv
+ensure_build
+activate
