@@ -90,7 +90,7 @@ def named_vector_msg(ns: int, fields: Sequence[str], values: Sequence[float]) ->
 
 
 def named_vector_values(msg: JointState) -> dict[str, float]:
-    return dict(zip(msg.name, msg.position))
+    return dict(zip(msg.name, msg.position, strict=False))
 
 
 def ground_truth_msg(ns: int, values: Mapping[str, float]) -> JointState:
