@@ -586,3 +586,30 @@ def save_convergence_plot(result: PSOResult, path: str | os.PathLike, title: str
     fig.tight_layout()
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(str(path))
+
+
+# --------------------------------------------------------------------------------------------
+# Analytic test functions (module level so that they pickle to workers; used by tests and bench)
+# --------------------------------------------------------------------------------------------
+def sphere(params: dict[str, Any]) -> float:
+    """sum(x_i^2); minimum 0 at the origin."""
+    return float(sum(float(v) ** 2 for v in params.values()))
+
+
+def rosenbrock(params: dict[str, Any]) -> float:
+    """(1 - x)^2 + 100 (y - x^2)^2 on the parameters named x and y; minimum 0 at (1, 1)."""
+    x, y = float(params["x"]), float(params["y"])
+    return (1.0 - x) ** 2 + 100.0 * (y - x * x) ** 2
+
+
+@dataclass(frozen=True)
+class SlowObjective:
+    """Wrap an analytic objective with a sleep per call (seconds): lets tests kill a run mid-way."""
+
+    name: str = "sphere"
+    sleep_s: float = 0.0
+
+    def __call__(self, params: dict[str, Any]) -> float:
+        if self.sleep_s > 0.0:
+            time.sleep(self.sleep_s)
+        return {"sphere": sphere, "rosenbrock": rosenbrock}[self.name](params)
