@@ -221,6 +221,36 @@ def test_sigkill_mid_run_then_resume_equals_uninterrupted(tmp_path):
     assert not list(tmp_path.glob(".ck.json.*.tmp"))
 
 
+class _TermwiseSphere:
+    """sum of x_i^2, accumulated term by term; with a bound it stops once the sum exceeds it."""
+
+    supports_bound = True
+
+    def __init__(self):
+        self.terms_evaluated = 0
+
+    def __call__(self, params, bound=None):
+        total = 0.0
+        for v in params.values():
+            total += float(v) ** 2
+            self.terms_evaluated += 1
+            if bound is not None and total > bound:
+                return total
+        return total
+
+
+def test_early_stop_with_personal_best_bound_keeps_the_trajectory():
+    space = ParamSpace([Param(n, -5.0, 5.0) for n in "abcdef"])
+    opts = PSOOptions(swarm_size=10, iterations=15)
+    full_obj, bounded_obj = _TermwiseSphere(), _TermwiseSphere()
+    full = run_pso(full_obj, space, opts, seed=4, progress=False, early_stop=False)
+    fast = run_pso(bounded_obj, space, opts, seed=4, progress=False, early_stop=True)
+    np.testing.assert_array_equal(full.evaluated_x, fast.evaluated_x)
+    assert full.best_params == fast.best_params and full.best_cost == fast.best_cost
+    assert np.all(fast.evaluated_costs <= full.evaluated_costs)  # early stops are lower bounds
+    assert bounded_obj.terms_evaluated < full_obj.terms_evaluated
+
+
 # ---------------------------------------------------------------------------- backends
 def test_process_and_dask_backends_match_serial():
     from distributed import Client, LocalCluster

@@ -262,13 +262,23 @@ class PSOResult:
 # --------------------------------------------------------------------------------------------
 # Evaluation backends (all return costs in particle order)
 # --------------------------------------------------------------------------------------------
-def evaluate_one(objective: Objective, params: dict[str, Any]) -> float:
-    """Call the objective on one particle (module-level so that it pickles to workers)."""
+def evaluate_one(objective: Objective, params: dict[str, Any], bound: float | None = None) -> float:
+    """Call the objective on one particle (module-level so that it pickles to workers).
+
+    ``bound`` (the particle's personal best so far) is passed on only to objectives that declare
+    ``supports_bound = True``: such an objective may stop early once its running cost (a sum of
+    non-negative terms) exceeds the bound and return that partial sum, a lower bound above
+    ``bound``. The swarm then moves exactly as with the full value, since only costs below the
+    personal best change anything (see run_pso).
+    """
+    if bound is not None and getattr(objective, "supports_bound", False):
+        return float(objective(params, bound=bound))
     return float(objective(params))
 
 
 class Backend(Protocol):
-    def map(self, objective: Objective, params: list[dict[str, Any]]) -> list[float]: ...
+    def map(self, objective: Objective, params: list[dict[str, Any]],
+            bounds: list[float | None] | None = None) -> list[float]: ...
 
     def close(self) -> None: ...
 
@@ -279,8 +289,10 @@ class SerialBackend:
     name = "serial"
     workers = 1
 
-    def map(self, objective: Objective, params: list[dict[str, Any]]) -> list[float]:
-        return [evaluate_one(objective, p) for p in params]
+    def map(self, objective: Objective, params: list[dict[str, Any]],
+            bounds: list[float | None] | None = None) -> list[float]:
+        bounds = bounds or [None] * len(params)
+        return [evaluate_one(objective, p, b) for p, b in zip(params, bounds, strict=True)]
 
     def close(self) -> None:
         pass
@@ -321,9 +333,11 @@ class ProcessBackend:
             os.environ.setdefault(k, v)  # inherited by the workers
         self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(start_method))
 
-    def map(self, objective: Objective, params: list[dict[str, Any]]) -> list[float]:
+    def map(self, objective: Objective, params: list[dict[str, Any]],
+            bounds: list[float | None] | None = None) -> list[float]:
         objs = [objective] * len(params)
-        return list(self._pool.map(evaluate_one, objs, params, chunksize=1))
+        bounds = bounds or [None] * len(params)
+        return list(self._pool.map(evaluate_one, objs, params, bounds, chunksize=1))
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
@@ -352,9 +366,11 @@ class DaskBackend:
         self.client = client if client is not None else Client(address, timeout=timeout_s)
         self.workers = max(1, len(self.client.scheduler_info().get("workers", {})))
 
-    def map(self, objective: Objective, params: list[dict[str, Any]]) -> list[float]:
+    def map(self, objective: Objective, params: list[dict[str, Any]],
+            bounds: list[float | None] | None = None) -> list[float]:
         obj = self.client.scatter(objective, broadcast=True, hash=False)
-        futures = self.client.map(evaluate_one, [obj] * len(params), params, pure=False)
+        bounds = bounds or [None] * len(params)
+        futures = self.client.map(evaluate_one, [obj] * len(params), params, bounds, pure=False)
         try:
             return [float(c) for c in self.client.gather(futures)]
         finally:
@@ -402,10 +418,11 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 def _fingerprint(space: ParamSpace, options: PSOOptions, seed: int, n_init: int,
-                 problem: dict[str, Any] | None) -> dict[str, Any]:
+                 problem: dict[str, Any] | None, early_stop: bool) -> dict[str, Any]:
     # Everything that changes the trajectory of the swarm; a resume must match it exactly.
     return json.loads(json.dumps({"space": space.describe(), "options": asdict(options), "seed": int(seed),
-                                  "initial_points": n_init, "problem": problem or {}}))
+                                  "initial_points": n_init, "problem": problem or {},
+                                  "early_stop": bool(early_stop)}))
 
 
 @dataclass
@@ -459,7 +476,7 @@ def run_pso(objective: Objective, space: ParamSpace, options: PSOOptions = PSOOp
             backend: Backend | None = None, checkpoint: str | os.PathLike | None = None,
             resume: bool = False, initial_points: Sequence[dict[str, Any]] = (),
             max_iterations: int | None = None, progress: bool = True, desc: str = "PSO",
-            problem: dict[str, Any] | None = None) -> PSOResult:
+            problem: dict[str, Any] | None = None, early_stop: bool = True) -> PSOResult:
     """Minimise ``objective(params) -> cost`` over ``space``.
 
     objective: picklable callable on a dict of decoded parameter values (for process/Dask backends
@@ -473,12 +490,15 @@ def run_pso(objective: Objective, space: ParamSpace, options: PSOOptions = PSOOp
     max_iterations: stop after this many iterations *in this call* (the result has complete=False);
         a later call with resume=True goes on.
     problem: JSON-able description of the objective, stored in the checkpoint fingerprint.
+    early_stop: pass each particle's personal best as ``bound`` to objectives with
+        ``supports_bound`` (see evaluate_one): same swarm trajectory and result, fewer simulated
+        seconds; costs recorded above a particle's personal best may then be lower bounds.
     """
     backend = backend or SerialBackend()
     n, d = options.swarm_size, space.dim
     if len(initial_points) > n:
         raise ValueError(f"run_pso: {len(initial_points)} initial points for a swarm of {n}")
-    fp = _fingerprint(space, options, seed, len(initial_points), problem)
+    fp = _fingerprint(space, options, seed, len(initial_points), problem, early_stop)
     ckpt = Path(checkpoint) if checkpoint is not None else None
 
     state: _State | None = None
@@ -523,7 +543,10 @@ def run_pso(objective: Objective, space: ParamSpace, options: PSOOptions = PSOOp
                 state.x, state.v = x, v
 
             params = [space.decode(xi) for xi in state.x]
-            costs = np.asarray(backend.map(objective, params), dtype=float)
+            bounds = None
+            if early_stop and k >= 1:
+                bounds = [float(b) for b in state.pbest_f]
+            costs = np.asarray(backend.map(objective, params, bounds), dtype=float)
             if costs.shape != (n,):
                 raise RuntimeError(f"backend returned {costs.shape} costs for {n} particles")
             bad = ~np.isfinite(costs)
