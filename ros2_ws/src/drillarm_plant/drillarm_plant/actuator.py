@@ -1,0 +1,138 @@
+"""Generic valve-controlled actuator: state, parameter vector and period integration.
+
+The equations are in ``_kernels`` (module docstring there); this class holds one axis's
+state vector and parameter vector and calls the kernel once per control period. The axis
+modules (``slew_axis``, ``pitch_axis``) build the parameter vector from the SPEC
+parameters and convert between actuator coordinates (motor shaft / piston) and the
+controlled output (gear angle / stroke).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _kernels as K
+from .params import FluidParams, FrictionParams, ValveParams
+
+RK4_STABILITY_LIMIT = 2.5
+"""Largest |lambda| h accepted for any fast linear mode (RK4's real-axis limit is 2.785)."""
+
+
+def base_vector(fluid: FluidParams, valve: ValveParams, friction: FrictionParams) -> np.ndarray:
+    """Parameter vector with the fluid, valve and friction entries filled in."""
+    prm = np.zeros(K.N_PARAMS)
+    prm[K.P_BETA] = fluid.beta_e
+    prm[K.P_PS] = fluid.p_s
+    prm[K.P_P0] = fluid.p_0
+    prm[K.P_KQ] = valve.orifice_coefficient(fluid)
+    prm[K.P_KV] = valve.k_v
+    prm[K.P_UDZ] = valve.u_dz
+    prm[K.P_DPL] = valve.dp_laminar
+    prm[K.P_FC] = friction.coulomb
+    prm[K.P_FS] = friction.static
+    prm[K.P_VF] = friction.v_stribeck
+    prm[K.P_ALPHA] = friction.alpha
+    prm[K.P_KF] = friction.viscous
+    return prm
+
+
+class HydraulicAxis:
+    """One axis in actuator coordinates x (output = x / ``scale``).
+
+    ``load_gain``/``load_offset`` map the scenario's external load to the actuator load
+    F_L = load_offset + load_gain * external (slew: T_w / n; pitch: F_0 + F_dist).
+    """
+
+    def __init__(self, name: str, prm: np.ndarray, scale: float, load_gain: float, load_offset: float,
+                 substeps: int, period_s: float, u_max: float):
+        self.name = name
+        self.prm = prm
+        self.scale = scale
+        self.load_gain = load_gain
+        self.load_offset = load_offset
+        self.substeps = int(substeps)
+        self.h = period_s / self.substeps
+        self.u_max = u_max
+        self.state = K.new_state(0.0, 0.0, 0.0)
+        self._check_step()
+
+    # --- set-up -------------------------------------------------------------------------
+    def _check_step(self) -> None:
+        """Refuse a sub-step too long for the fast linear modes (hydraulic, stop contact, orifice)."""
+        p = self.prm
+        m = p[K.P_MASS]
+        v_min = min(p[K.P_V10], p[K.P_V20])
+        k_h = p[K.P_BETA] * (p[K.P_A1] ** 2 + p[K.P_A2] ** 2) / v_min   # stiffest hydraulic spring
+        c, k = p[K.P_CSTOP] + p[K.P_DAMP], p[K.P_KSTOP] + k_h
+        disc = c * c - 4.0 * k * m
+        contact = (c + math.sqrt(disc)) / (2 * m) if disc > 0 else math.sqrt(k / m)
+        g_max = p[K.P_KQ] * p[K.P_KV] * self.u_max
+        laminar = p[K.P_BETA] / v_min * (g_max / math.sqrt(p[K.P_DPL]) + p[K.P_LEAK])
+        for what, lam in (("hydraulic/end-stop mode", contact), ("laminar orifice mode", laminar)):
+            if lam * self.h > RK4_STABILITY_LIMIT:
+                raise ValueError(
+                    f"{self.name}: sub-step h = {self.h:.3g} s is too long for the {what} "
+                    f"(|lambda| = {lam:.4g} 1/s, |lambda| h = {lam * self.h:.3g} > {RK4_STABILITY_LIMIT}); "
+                    "raise substeps")
+
+    def actuator_load(self, external: float | np.ndarray) -> float | np.ndarray:
+        """F_L on the actuator (N or N m on the motor shaft) for the scenario's external load."""
+        return self.load_offset + self.load_gain * external
+
+    def equilibrium_pressures(self, load: float) -> tuple[float, float]:
+        """Pressures at rest holding actuator load ``load`` with a centred valve (SPEC 5).
+
+        Force balance A_1 p_1 - A_2 p_2 = F_L together with the null condition of the valve
+        (both metering edges see the same drop, p_s - p_1 = p_2 - p_0, the state a slightly
+        open valve settles to), friction carrying nothing:
+        p_1 = (F_L + A_2 (p_s + p_0)) / (A_1 + A_2), p_2 = p_s + p_0 - p_1.
+        """
+        p = self.prm
+        a1, a2, ps, p0 = p[K.P_A1], p[K.P_A2], p[K.P_PS], p[K.P_P0]
+        p1 = (load + a2 * (ps + p0)) / (a1 + a2)
+        p2 = ps + p0 - p1
+        if not (p0 <= p1 <= ps and p0 <= p2 <= ps):
+            raise ValueError(f"{self.name}: initial load {load:.6g} cannot be held with supply "
+                             f"p_s = {ps:.6g} Pa (p_1 = {p1:.6g}, p_2 = {p2:.6g} Pa)")
+        return p1, p2
+
+    def reset(self, position: float, load: float) -> None:
+        """At rest (stuck) at output ``position`` with equilibrium pressures for actuator ``load``."""
+        x0 = position * self.scale
+        lo, hi = self.prm[K.P_XMIN], self.prm[K.P_XMAX]
+        if not (lo <= x0 <= hi):
+            raise ValueError(f"{self.name}: initial position {position!r} outside the stops "
+                             f"[{lo / self.scale:.6g}, {hi / self.scale:.6g}]")
+        p1, p2 = self.equilibrium_pressures(load)
+        self.state = K.new_state(x0, p1, p2)
+
+    # --- run ----------------------------------------------------------------------------
+    def advance(self, current: float, load0: float, load1: float) -> None:
+        """One control period with the (clamped) ``current`` held; actuator loads at its ends."""
+        K.advance(self.state, self.prm, current, load0, load1, self.substeps, self.h)
+
+    @property
+    def position(self) -> float:
+        """Output position: gear angle in rad (slew) or stroke in m (pitch)."""
+        return float(self.state[K.S_X]) / self.scale
+
+    @property
+    def velocity(self) -> float:
+        """Output velocity, rad/s or m/s."""
+        return float(self.state[K.S_V]) / self.scale
+
+    @property
+    def p1(self) -> float:
+        """Chamber-1 pressure, Pa."""
+        return float(self.state[K.S_P1])
+
+    @property
+    def p2(self) -> float:
+        """Chamber-2 pressure, Pa."""
+        return float(self.state[K.S_P2])
+
+    @property
+    def stuck(self) -> bool:
+        """True while friction holds the axis at rest."""
+        return bool(self.state[K.S_MODE] == 0.0)

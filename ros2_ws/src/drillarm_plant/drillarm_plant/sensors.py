@@ -1,0 +1,175 @@
+"""Sensor models (SPEC 2.6): ideal by default, seeded noise, bit-for-bit repeatable.
+
+Per sample (one per control period, at t_k) and axis, in this order:
+1. white Gaussian noise (``*_noise_*`` sigma) on the true position and on each pressure;
+2. quantisation to the resolution, rounding to the nearest count: slew encoder
+   2 pi / 2^encoder_bits rad per count on the gear shaft, pitch ``displacement_resolution_m``;
+   pressures ``pressure_resolution_pa``;
+3. pressure transducer range: readings clipped to [0, pressure_full_scale_pa] (0 = no limit);
+4. constant delay: the sample delivered at t_k is the one taken at t_(k - delay_periods)
+   (the first sample is repeated until the line is full);
+5. dropouts: each delivered sample is lost with probability ``dropout_probability``;
+   ``dropout_mode = "hold"`` repeats the last delivered sample (a sample-and-hold bus,
+   ``valid`` stays True), ``"invalid"`` delivers NaN values with ``valid = False``.
+
+Randomness: one ``numpy.random.Generator`` per axis, seeded from (seed, axis index), drawing a
+fixed number of variates per sample whatever is switched on, so the same seed always gives
+the same outputs and one axis's stream does not depend on the other axis.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+from drillarm_msgs_py.topics import AXES
+
+DROPOUT_MODES = ("hold", "invalid")
+_BLOCK = 1024
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """What the sensors report at t_k for one axis."""
+
+    position: float
+    """Measured position: gear angle in rad (slew) or stroke in m (pitch)."""
+    p1: float
+    """Measured chamber-1 pressure, Pa."""
+    p2: float
+    """Measured chamber-2 pressure, Pa."""
+    valid: bool = True
+    """False for a dropped sample in ``dropout_mode = "invalid"`` (values are NaN then)."""
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Sensor non-idealities (SPEC 2.6). All zero = ideal sensors (the paper's setting)."""
+
+    encoder_bits: int = 0
+    """Slew encoder resolution, bits per turn of the gear shaft (0 = ideal; field case 20)."""
+    displacement_resolution_m: float = 0.0
+    """Pitch displacement-sensor resolution, m (0 = ideal; field case 1e-6)."""
+    encoder_noise_rad: float = 0.0
+    """White-noise sigma on the slew angle, rad."""
+    displacement_noise_m: float = 0.0
+    """White-noise sigma on the pitch stroke, m."""
+    pressure_noise_pa: float = 0.0
+    """White-noise sigma on each chamber pressure, Pa."""
+    pressure_resolution_pa: float = 0.0
+    """Pressure quantisation step, Pa (0 = ideal)."""
+    pressure_full_scale_pa: float = 0.0
+    """Transducer range: readings clipped to [0, full scale], Pa (0 = unlimited; SPEC: 25e6)."""
+    delay_periods: int = 0
+    """Constant measurement delay, control periods."""
+    dropout_probability: float = 0.0
+    """Probability that a sample is lost, 0..1."""
+    dropout_mode: str = "hold"
+    """What a lost sample gives: "hold" (repeat last) or "invalid" (NaN, valid = False)."""
+
+    def validate(self) -> SensorParams:
+        """Raise ValueError with the reason for a meaningless setting; return self."""
+        if not (isinstance(self.encoder_bits, int) and not isinstance(self.encoder_bits, bool)
+                and 0 <= self.encoder_bits <= 48):
+            raise ValueError(f"sensors.encoder_bits must be an integer 0..48, got {self.encoder_bits!r}")
+        if not (isinstance(self.delay_periods, int) and not isinstance(self.delay_periods, bool)
+                and 0 <= self.delay_periods <= 100000):
+            raise ValueError(f"sensors.delay_periods must be an integer >= 0, got {self.delay_periods!r}")
+        for name in ("displacement_resolution_m", "encoder_noise_rad", "displacement_noise_m",
+                     "pressure_noise_pa", "pressure_resolution_pa", "pressure_full_scale_pa"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"sensors.{name} must be a finite number >= 0, got {v!r}")
+        p = self.dropout_probability
+        if isinstance(p, bool) or not isinstance(p, int | float) or not (0.0 <= p <= 1.0):
+            raise ValueError(f"sensors.dropout_probability must be in [0, 1], got {p!r}")
+        if self.dropout_mode not in DROPOUT_MODES:
+            raise ValueError(f"sensors.dropout_mode must be one of {DROPOUT_MODES}, "
+                             f"got {self.dropout_mode!r}")
+        return self
+
+    @classmethod
+    def from_overrides(cls, overrides: Mapping[str, object] | None) -> SensorParams:
+        """Ideal sensors with ``overrides`` applied; unknown keys raise ValueError."""
+        overrides = dict(overrides or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise ValueError(f"unknown sensor setting(s) {unknown}; known: {sorted(known)}")
+        return cls(**overrides).validate()
+
+    @property
+    def ideal(self) -> bool:
+        """True if every non-ideality is off."""
+        return self == SensorParams(dropout_mode=self.dropout_mode)
+
+
+def _quantise(x: float, step: float) -> float:
+    return step * math.floor(x / step + 0.5) if step > 0.0 else x
+
+
+class AxisSensor:
+    """Position and pressure sensors of one axis. Call ``sample`` once per period, in order."""
+
+    def __init__(self, axis: str, params: SensorParams, seed: int):
+        if axis not in AXES:
+            raise ValueError(f"unknown axis {axis!r}; expected one of {AXES}")
+        self.params = params.validate()
+        self.axis = axis
+        if axis == "slew":
+            self._res = 2.0 * math.pi / 2 ** params.encoder_bits if params.encoder_bits else 0.0
+            self._sig = params.encoder_noise_rad
+        else:
+            self._res = params.displacement_resolution_m
+            self._sig = params.displacement_noise_m
+        self._ideal = params.ideal
+        self._random = (self._sig > 0 or params.pressure_noise_pa > 0 or params.dropout_probability > 0)
+        self._rng = np.random.default_rng([int(seed), AXES.index(axis)])
+        self._i = _BLOCK
+        self._noise = np.empty((0, 3))
+        self._unif = np.empty(0)
+        self._line: deque[Measurement] = deque(maxlen=params.delay_periods + 1)
+        self._last: Measurement | None = None
+
+    def _draw(self) -> tuple[float, float, float, float]:
+        # Fixed number of variates per sample, drawn in blocks (cheap, same stream every run).
+        if self._i >= _BLOCK:
+            self._noise = self._rng.standard_normal((_BLOCK, 3))
+            self._unif = self._rng.random(_BLOCK)
+            self._i = 0
+        n = self._noise[self._i]
+        u = self._unif[self._i]
+        self._i += 1
+        return float(n[0]), float(n[1]), float(n[2]), float(u)
+
+    def sample(self, position: float, p1: float, p2: float) -> Measurement:
+        """The measurement delivered now, given the true values now."""
+        if self._ideal:
+            return Measurement(position, p1, p2)
+        sp = self.params
+        n0 = n1 = n2 = 0.0
+        u = 1.0
+        if self._random:
+            n0, n1, n2, u = self._draw()
+        pos = _quantise(position + self._sig * n0, self._res)
+        q1 = _quantise(p1 + sp.pressure_noise_pa * n1, sp.pressure_resolution_pa)
+        q2 = _quantise(p2 + sp.pressure_noise_pa * n2, sp.pressure_resolution_pa)
+        if sp.pressure_full_scale_pa > 0.0:
+            q1 = min(max(q1, 0.0), sp.pressure_full_scale_pa)
+            q2 = min(max(q2, 0.0), sp.pressure_full_scale_pa)
+        fresh = Measurement(pos, q1, q2)
+        if not self._line:  # fill the delay line with the first sample
+            self._line.extend([fresh] * (sp.delay_periods + 1))
+        else:
+            self._line.append(fresh)
+        out = self._line[0]
+        if u < sp.dropout_probability:
+            if sp.dropout_mode == "invalid":
+                out = Measurement(math.nan, math.nan, math.nan, valid=False)
+            elif self._last is not None:
+                out = self._last
+        if out.valid:
+            self._last = out
+        return out
