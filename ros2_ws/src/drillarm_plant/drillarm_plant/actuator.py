@@ -81,17 +81,28 @@ class HydraulicAxis:
         return self.load_offset + self.load_gain * external
 
     def equilibrium_pressures(self, load: float) -> tuple[float, float]:
-        """Pressures at rest holding actuator load ``load`` with a centred valve (SPEC 5).
+        """Pressures (p_1, p_2) in Pa of the rest state holding actuator load ``load`` (SPEC 5).
 
-        Force balance A_1 p_1 - A_2 p_2 = F_L together with the null condition of the valve
-        (both metering edges see the same drop, p_s - p_1 = p_2 - p_0, the state a slightly
-        open valve settles to), friction carrying nothing:
-        p_1 = (F_L + A_2 (p_s + p_0)) / (A_1 + A_2), p_2 = p_s + p_0 - p_1.
+        Friction carries nothing; the hydraulic force balances the load, A_1 p_1 - A_2 p_2 = F_L.
+        1. If a rest state with the valve closed exists, it is used: no leakage flow needs
+           p_1 = p_2 = p, so (A_1 - A_2) p = F_L. For the asymmetric cylinder p = F_L/(A_1 - A_2)
+           (2.49 MPa for F_0 = 2000 N); for the motor (A_1 = A_2) only at F_L = 0, where the
+           level is free and (p_s + p_0)/2 is taken. The plant then stays exactly at rest
+           with zero current.
+        2. Otherwise (motor holding a load): the valve-null state, both metering edges
+           seeing the same drop, p_s - p_1 = p_2 - p_0, so
+           p_1 = (F_L + A_2 (p_s + p_0)) / (A_1 + A_2), p_2 = p_s + p_0 - p_1. It is a rest
+           state with the valve opened just past the dead zone to feed the leakage.
         """
         p = self.prm
         a1, a2, ps, p0 = p[K.P_A1], p[K.P_A2], p[K.P_PS], p[K.P_P0]
-        p1 = (load + a2 * (ps + p0)) / (a1 + a2)
-        p2 = ps + p0 - p1
+        if a1 != a2 and p0 <= load / (a1 - a2) <= ps:
+            p1 = p2 = load / (a1 - a2)
+        elif a1 == a2 and load == 0.0:
+            p1 = p2 = 0.5 * (ps + p0)
+        else:
+            p1 = (load + a2 * (ps + p0)) / (a1 + a2)
+            p2 = ps + p0 - p1
         if not (p0 <= p1 <= ps and p0 <= p2 <= ps):
             raise ValueError(f"{self.name}: initial load {load:.6g} cannot be held with supply "
                              f"p_s = {ps:.6g} Pa (p_1 = {p1:.6g}, p_2 = {p2:.6g} Pa)")
