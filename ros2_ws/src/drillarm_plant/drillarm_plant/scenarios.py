@@ -19,6 +19,7 @@ raise ValueError naming the file and the key.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -35,6 +36,17 @@ _TOP_KEYS = {"name", "description", "duration_s", "axes", "plant", "sensors"}
 _AXIS_KEYS = {"initial", "moves", "load"}
 _MOVE_KEYS = {"t0", "t1", "to"}
 _LOAD_KEYS = {"step": {"kind", "t", "amplitude"}, "sine": {"kind", "t", "amplitude", "frequency_hz"}}
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that also reads ``2.0e4`` and ``1e4`` as floats (YAML 1.2; PyYAML's 1.1
+    resolver wants a signed exponent and would return the string "2.0e4")."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"))
 
 
 @dataclass(frozen=True)
@@ -249,7 +261,7 @@ def load_scenario(name_or_path: str | Path | Scenario) -> Scenario:
             raise ValueError(f"unknown scenario {s!r}; available: {list_scenarios()}")
         text, source = res.read_text(), f"{s}.yaml"
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as e:
         raise ValueError(f"scenario {source}: not valid YAML: {e}") from e
     return _parse(data, source)

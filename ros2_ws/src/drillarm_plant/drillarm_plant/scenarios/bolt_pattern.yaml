@@ -35,3 +35,4 @@ sensors:                         # overrides of drillarm_plant.sensors.SensorPar
   encoder_noise_rad: 2.0e-6
   displacement_noise_m: 1.0e-6
   pressure_noise_pa: 2.0e4
+  pressure_full_scale_pa: 25.0e6  # transducers 0..25 MPa (SPEC 2.6)
