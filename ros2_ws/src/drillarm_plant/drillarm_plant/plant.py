@@ -57,7 +57,8 @@ class Plant:
         self.k = 0
         self._axis: dict[str, HydraulicAxis] = {}
         self._sensor: dict[str, AxisSensor] = {}
-        self._load_table: dict[str, np.ndarray] = {}
+        self._load_table: dict[str, list[float]] = {}
+        self._ext_table: dict[str, list[float]] = {}
         n_tab = int(math.ceil(self.scenario.duration_s / self.period_s)) + 2
         t_tab = np.arange(n_tab, dtype=np.int64) * self.period_ns / 1e9
         for name in self.axes:
@@ -68,9 +69,11 @@ class Plant:
                 if not (lo_stop <= target <= hi_stop):
                     raise ValueError(f"scenario {self.scenario.source}: axes.{name}: reference value "
                                      f"{target!r} outside the stops [{lo_stop:.6g}, {hi_stop:.6g}]")
-            # External load tabulated on the sample grid (cheap step()); evaluated beyond it.
-            self._load_table[name] = np.asarray(ax.actuator_load(sc.load_at(t_tab)), dtype=float)
-            ax.reset(sc.initial, float(self._load_table[name][0]))
+            # External load tabulated on the sample grid (cheap step/truth); evaluated beyond it.
+            ext = np.asarray(sc.load_at(t_tab), dtype=float)
+            self._ext_table[name] = ext.tolist()
+            self._load_table[name] = np.asarray(ax.actuator_load(ext), dtype=float).tolist()
+            ax.reset(sc.initial, self._load_table[name][0])
             self._axis[name] = ax
             self._sensor[name] = AxisSensor(name, self.sensor_params, self.seed)
         self.clamp_count: dict[str, int] = {a: 0 for a in self.axes}
@@ -90,16 +93,21 @@ class Plant:
         """Time of the current sample, s."""
         return self.k * self.period_ns / 1e9
 
+    def _external_load(self, name: str, k: int) -> float:
+        tab = self._ext_table[name]
+        if k < len(tab):
+            return tab[k]
+        return float(self.scenario.axes[name].load_at(k * self.period_ns / 1e9))
+
     def _actuator_load(self, name: str, k: int) -> float:
         tab = self._load_table[name]
         if k < len(tab):
-            return float(tab[k])
-        ext = self.scenario.axes[name].load_at(k * self.period_ns / 1e9)
-        return float(self._axis[name].actuator_load(ext))
+            return tab[k]
+        return float(self._axis[name].actuator_load(self._external_load(name, k)))
 
     def external_load(self, name: str) -> float:
         """True external load now: T_w in N m (slew) or F_dist in N (pitch)."""
-        return float(self.scenario.axes[name].load_at(self.t))
+        return self._external_load(name, self.k)
 
     # --- interface --------------------------------------------------------------------------
     def measure(self) -> dict[str, Measurement]:

@@ -128,21 +128,21 @@ class AxisSensor:
         self._random = (self._sig > 0 or params.pressure_noise_pa > 0 or params.dropout_probability > 0)
         self._rng = np.random.default_rng([int(seed), AXES.index(axis)])
         self._i = _BLOCK
-        self._noise = np.empty((0, 3))
-        self._unif = np.empty(0)
+        self._noise: list[list[float]] = []
+        self._unif: list[float] = []
         self._line: deque[Measurement] = deque(maxlen=params.delay_periods + 1)
         self._last: Measurement | None = None
 
     def _draw(self) -> tuple[float, float, float, float]:
         # Fixed number of variates per sample, drawn in blocks (cheap, same stream every run).
         if self._i >= _BLOCK:
-            self._noise = self._rng.standard_normal((_BLOCK, 3))
-            self._unif = self._rng.random(_BLOCK)
+            self._noise = self._rng.standard_normal((_BLOCK, 3)).tolist()
+            self._unif = self._rng.random(_BLOCK).tolist()
             self._i = 0
-        n = self._noise[self._i]
+        n0, n1, n2 = self._noise[self._i]
         u = self._unif[self._i]
         self._i += 1
-        return float(n[0]), float(n[1]), float(n[2]), float(u)
+        return n0, n1, n2, u
 
     def sample(self, position: float, p1: float, p2: float) -> Measurement:
         """The measurement delivered now, given the true values now."""
