@@ -1,0 +1,110 @@
+"""Controller protocol shared by ESO + LTV-MPC, PID and ADRC (brief: shared interfaces).
+
+Units: positions in rad (slew gear angle) or m (pitch cylinder stroke), pressures in Pa,
+valve current in A (SPEC 0). The loop contract (brief): at sample k the caller passes the
+measurement taken at t_k and the reference positions at t_k, t_k + Ts, ..., t_k + N Ts
+(N >= ``preview``); ``step`` returns the valve current held over [t_k, t_k + Ts].
+
+Every controller is a deterministic function of its inputs: no wall clock enters the
+math; the solve time is measured separately and lands in ``diagnostics`` only.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+AXES: tuple[str, ...] = ("slew", "pitch")
+"""The two closed loops (SPEC 0)."""
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What every axis controller offers (brief, shared interfaces)."""
+
+    preview: int
+    """How many future reference samples the controller wants (ref length >= preview + 1)."""
+    diagnostics: dict[str, Any]
+    """Last step: solve_time_s, status, fallbacks, z (ESO state list), rejected_inputs, ..."""
+
+    def reset(self, position: float, p1: float, p2: float) -> None:
+        """Start at rest at ``position`` (rad or m) with chamber pressures p1, p2 (Pa)."""
+        ...
+
+    def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
+        """Valve current in A for [t_k, t_k + Ts]; ``ref`` = reference positions from t_k on."""
+        ...
+
+
+def check_axis(axis: str) -> str:
+    """Return ``axis`` or raise ValueError naming the valid axes."""
+    if axis not in AXES:
+        raise ValueError(f"unknown axis {axis!r}; expected one of {AXES}")
+    return axis
+
+
+def check_reference(ref: np.ndarray, preview: int) -> np.ndarray:
+    """Validate a reference preview: finite, 1-D, at least preview + 1 samples.
+
+    Raises ValueError with the reason before any controller state is touched, so a bad
+    call loses nothing (brief, rules).
+    """
+    r = np.asarray(ref, dtype=float)
+    if r.ndim == 0:
+        r = r.reshape(1)
+    if r.ndim != 1:
+        raise ValueError(f"ref must be 1-D (positions at t_k, t_k+Ts, ...), got shape {r.shape}")
+    if r.size < preview + 1:
+        raise ValueError(f"ref needs at least preview + 1 = {preview + 1} samples, got {r.size}")
+    if not np.all(np.isfinite(r[: preview + 1])):
+        raise ValueError("ref contains non-finite values")
+    return r
+
+
+def finite_measurement(position: float, p1: float, p2: float) -> bool:
+    """True when all three measured values are finite numbers (dropouts arrive as NaN)."""
+    try:
+        return math.isfinite(position) and math.isfinite(p1) and math.isfinite(p2)
+    except TypeError:
+        return False
+
+
+def clamp(x: float, lo: float, hi: float) -> float:
+    """x limited to [lo, hi]."""
+    return lo if x < lo else hi if x > hi else x
+
+
+class DivergenceMonitor:
+    """Flags a loop as 'unstable' (sticky) instead of letting it crash (brief, acceptance).
+
+    Unstable when the tracking error exceeds ``max_error`` (rad or m) or when a state of
+    the controller becomes non-finite. The flag lands in ``diagnostics['status']``; the
+    output stays finite (the caller clamps it and replaces non-finite values by 0 A).
+    """
+
+    def __init__(self, max_error: float):
+        if not (math.isfinite(max_error) and max_error > 0):
+            raise ValueError(f"max_error must be a finite bound > 0, got {max_error!r}")
+        self.max_error = float(max_error)
+        self.unstable = False
+        self.reason = ""
+
+    def reset(self) -> None:
+        self.unstable = False
+        self.reason = ""
+
+    def check(self, error: float, *states: float) -> bool:
+        if not self.unstable:
+            if not math.isfinite(error) or any(not math.isfinite(s) for s in states):
+                self.unstable, self.reason = True, "non-finite controller state"
+            elif abs(error) > self.max_error:
+                self.unstable, self.reason = True, f"|error| {abs(error):.3g} > {self.max_error:.3g}"
+        return self.unstable
+
+
+def safe_current(i: float, u_max: float) -> float:
+    """Finite current within +-u_max (non-finite -> 0 A: NaN never reaches the valve)."""
+    if not math.isfinite(i):
+        return 0.0
+    return clamp(i, -u_max, u_max)

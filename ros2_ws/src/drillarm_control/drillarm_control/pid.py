@@ -1,0 +1,110 @@
+"""PID baseline (SPEC 4.4; paper 4.3): u = Kp e + Ki int e dt + Kd de/dt.
+
+The paper gives no units; the gains are run as given with e in rad (slew) or m (pitch)
+and u in **mA** (``gain_unit`` = 1e-3 A), the SPEC's reading. The derivative acts on the
+error through a first-order filter (time constant ``tau_d``, s) so that a reference step
+does not produce a one-sample spike. Anti-windup: conditional integration - the integral
+is frozen while the output saturates and the error would push it further - plus clamping
+of the integral state to what can saturate the output alone.
+
+The valve dead zone is compensated like for every controller here (paper Eq. 6:
+x_v = k_v (u + u_c)), with the same :class:`DeadZoneCompensator`.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
+from .deadzone import DeadZoneCompensator
+
+
+@dataclass(frozen=True)
+class PIDParams:
+    """PID gains (paper: 40, 10, 2) and limits. Units: output gain_unit A per rad or m."""
+
+    Kp: float = 40.0
+    """Proportional gain, gain_unit per (rad or m)."""
+    Ki: float = 10.0
+    """Integral gain, gain_unit per (rad s or m s)."""
+    Kd: float = 2.0
+    """Derivative gain, gain_unit per (rad/s or m/s)."""
+    gain_unit: float = 1e-3
+    """A per unit of controller output (1e-3: the paper's mA)."""
+    tau_d: float = 0.005
+    """Derivative filter time constant, s."""
+    u_max: float = 0.019
+    """Limit on the effective current, A."""
+
+    def validate(self, prefix: str = "pid") -> PIDParams:
+        for name in ("Kp", "Ki", "Kd"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{prefix}: gain {name} must be a finite number >= 0, got {v!r}")
+        for name in ("gain_unit", "tau_d", "u_max"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
+        return self
+
+
+class PIDController:
+    """Discrete PID with filtered derivative and anti-windup (Controller protocol)."""
+
+    preview = 0
+
+    def __init__(self, params: PIDParams, ts: float, deadzone: DeadZoneCompensator, valve_u_max: float,
+                 max_error: float):
+        self.p = params.validate()
+        self.ts = float(ts)
+        self.dz = deadzone
+        self.valve_u_max = float(valve_u_max)
+        self.monitor = DivergenceMonitor(max_error)
+        self.diagnostics: dict = {}
+        self.reset(0.0, 0.0, 0.0)
+
+    def reset(self, position: float, p1: float, p2: float) -> None:
+        self.integral = 0.0
+        self.d_filt = 0.0
+        self.e_prev: float | None = None
+        self.u = 0.0
+        self.rejected = 0
+        self.monitor.reset()
+        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": [], "rejected_inputs": 0}
+
+    def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
+        t0 = time.perf_counter()
+        r = check_reference(ref, self.preview)
+        if not finite_measurement(position, p1, p2):
+            self.rejected += 1
+            i = safe_current(self.dz.command(self.u), self.valve_u_max)
+            self.diagnostics.update(status="rejected_input", rejected_inputs=self.rejected)
+            return i
+        p = self.p
+        e = float(r[0]) - float(position)
+        if self.e_prev is None:
+            self.e_prev = e
+        a = self.ts / (p.tau_d + self.ts)
+        self.d_filt += a * ((e - self.e_prev) / self.ts - self.d_filt)
+        self.e_prev = e
+        lim = p.u_max / p.gain_unit
+        v = p.Kp * e + p.Ki * self.integral + p.Kd * self.d_filt
+        saturating = (v > lim and e > 0) or (v < -lim and e < 0)
+        if not saturating:
+            self.integral += e * self.ts
+            if p.Ki > 0:
+                ib = 2.0 * lim / p.Ki
+                self.integral = min(max(self.integral, -ib), ib)
+            v = p.Kp * e + p.Ki * self.integral + p.Kd * self.d_filt
+        self.u = min(max(v, -lim), lim) * p.gain_unit
+        unstable = self.monitor.check(e, self.integral, self.d_filt)
+        i = safe_current(self.dz.command(self.u), self.valve_u_max)
+        self.diagnostics = {
+            "status": "unstable" if unstable else "ok", "reason": self.monitor.reason,
+            "solve_time_s": time.perf_counter() - t0, "fallbacks": 0, "z": [],
+            "rejected_inputs": self.rejected, "u_effective_A": self.u,
+        }
+        return i

@@ -1,0 +1,256 @@
+"""Offline closed loop: drillarm_plant.Plant + controllers + scenario (deterministic).
+
+The loop contract (brief; the ROS graph in lockstep must reproduce it bit for bit):
+at step k, t_k = k period_ns (integer ns); m = plant.measure()[axis];
+ref = scenario.axes[axis].reference((k + i) period_ns 1e-9, i = 0..preview)[0];
+u = ctrl.step(m.position, m.p1, m.p2, ref); plant.step({axis: u}).
+
+:class:`ReferenceTable` evaluates the reference once on the whole sample grid and hands
+out slices; the test suite checks that the slices equal the per-step evaluation of the
+contract exactly (``np.array_equal``), and ``contract_reference=True`` uses the per-step
+evaluation literally.
+
+CLI: ``python -m drillarm_control.simulate --scenario paper_slew --controller pltv_mpc``
+prints the SPEC 6 metrics per axis (currents in mA in the printed table only).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .configs import load_config, make_controller
+from .metrics import compute_metrics
+
+
+class ReferenceTable:
+    """Reference positions on the sample grid t = n period_ns 1e-9 (n = 0 .. n_samples + preview)."""
+
+    def __init__(self, axis_scenario, period_ns: int, n_samples: int, preview: int):
+        self.preview = int(preview)
+        n = np.arange(n_samples + preview + 1, dtype=np.int64)
+        self.t = (n * int(period_ns)) * 1e-9
+        self.pos = np.ascontiguousarray(axis_scenario.reference(self.t)[0], dtype=float)
+
+    def at(self, k: int) -> np.ndarray:
+        """Positions at t_k .. t_k + preview Ts (a view)."""
+        return self.pos[k: k + self.preview + 1]
+
+
+def contract_reference(axis_scenario, k: int, period_ns: int, preview: int) -> np.ndarray:
+    """The reference preview exactly as the loop contract defines it."""
+    times = (np.arange(k, k + preview + 1, dtype=np.int64) * int(period_ns)) * 1e-9
+    return np.asarray(axis_scenario.reference(times)[0], dtype=float)
+
+
+@dataclass
+class AxisTrace:
+    """Time series of one axis, one sample per control period (SI units)."""
+
+    t: np.ndarray
+    """Sample times t_k, s."""
+    r: np.ndarray
+    """Reference at t_k, rad or m."""
+    y: np.ndarray
+    """True position at t_k, rad or m."""
+    y_meas: np.ndarray
+    """Measured position at t_k, rad or m."""
+    u: np.ndarray
+    """Commanded current for [t_k, t_k+Ts], A."""
+    u_applied: np.ndarray
+    """Current at the valve after the plant's clamp, A."""
+    z: np.ndarray
+    """ESO state z1..z4 after the update at t_k (N x 4; NaN for controllers without ESO)."""
+    load: np.ndarray
+    """True external load at t_k: T_w in N m (slew) or F_dist in N (pitch)."""
+    p1: np.ndarray
+    """True chamber pressure 1 at t_k, Pa."""
+    p2: np.ndarray
+    """True chamber pressure 2 at t_k, Pa."""
+    v: np.ndarray
+    """True velocity at t_k, rad/s or m/s."""
+    solve_time_s: np.ndarray
+    """Wall time of each controller step, s (diagnostic only)."""
+    osqp_solve_time_s: np.ndarray
+    """OSQP's own solve time per step, s (0 for baselines)."""
+    holding: np.ndarray
+    """Standstill hold active at t_k (bool)."""
+    status: str = "ok"
+    """'ok' or 'unstable' (the controller's divergence monitor fired, or the error diverged)."""
+    fallbacks: int = 0
+    """MPC solves that were not applied (fallback to the shifted plan or hold)."""
+    metrics: dict = field(default_factory=dict)
+    """SPEC 6 metrics (compute_metrics on t, r, y, u) incl. u/du violation counts."""
+
+
+@dataclass
+class SimResult:
+    """Result of one offline run."""
+
+    scenario: str
+    config: str
+    period_s: float
+    axes: dict
+    """Axis name -> AxisTrace."""
+    wall_s: float
+    """Wall time of the loop, s."""
+
+    @property
+    def real_time_factor(self) -> float:
+        n = next(iter(self.axes.values())).t.size
+        return n * self.period_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, seed: int = 0,
+             duration_s: float | None = None, sensor_params=None, contract_reference_eval: bool = False,
+             controllers: dict | None = None, axes: tuple[str, ...] | None = None) -> SimResult:
+    """Run ``scenario`` (name, path or Scenario) under ``config`` (name, path or parsed).
+
+    ``plant_params``: nominal PlantParams of the plant *and* the controller model (the
+    scenario's scale factors make the plant off-nominal). ``controllers`` may pass ready
+    controllers per axis (e.g. from a tuner); ``axes`` restricts the run to some axes of the
+    scenario (the plant still simulates all of them, the others at 0 A).
+    """
+    from drillarm_plant.plant import Plant
+    from drillarm_plant.scenarios import load_scenario
+
+    sc = load_scenario(scenario)
+    cfg = load_config(config) if controllers is None else None
+    plant = Plant(plant_params, sc, sensor_params=sensor_params, seed=seed, period_s=period_s)
+    run_axes = tuple(a for a in plant.axes if axes is None or a in axes)
+    period_ns = plant.period_ns
+    ts = plant.period_s
+    dur = sc.duration_s if duration_s is None else float(duration_s)
+    n = int(round(dur / ts))
+    ctrls = {}
+    for a in run_axes:
+        ctrls[a] = controllers[a] if controllers is not None else make_controller(
+            a, cfg, plant_params=plant_params, period_s=ts)
+    meas = plant.measure()
+    for a, c in ctrls.items():
+        c.reset(meas[a].position, meas[a].p1, meas[a].p2)
+    tables = {a: ReferenceTable(sc.axes[a], period_ns, n, ctrls[a].preview) for a in run_axes}
+    rec = {a: {k: np.zeros(n) for k in ("r", "y", "y_meas", "u", "u_applied", "load", "p1", "p2", "v",
+                                       "st", "ost")} for a in run_axes}
+    zrec = {a: np.full((n, 4), np.nan) for a in run_axes}
+    hold = {a: np.zeros(n, dtype=bool) for a in run_axes}
+    unstable = dict.fromkeys(run_axes, False)
+    currents = dict.fromkeys(plant.axes, 0.0)
+    t_wall = time.perf_counter()
+    for k in range(n):
+        meas = plant.measure()
+        truth = plant.truth()
+        for a in run_axes:
+            c = ctrls[a]
+            ref = (contract_reference(sc.axes[a], k, period_ns, c.preview) if contract_reference_eval
+                   else tables[a].at(k))
+            m = meas[a]
+            u = c.step(m.position, m.p1, m.p2, ref)
+            currents[a] = u
+            d = c.diagnostics
+            tr = truth[a]
+            ra = rec[a]
+            ra["r"][k] = ref[0]
+            ra["y"][k] = tr["position"]
+            ra["v"][k] = tr["velocity"]
+            ra["y_meas"][k] = m.position
+            ra["u"][k] = u
+            ra["load"][k] = tr["external_load"]
+            ra["p1"][k] = tr["p1"]
+            ra["p2"][k] = tr["p2"]
+            ra["st"][k] = d.get("solve_time_s", 0.0)
+            ra["ost"][k] = d.get("osqp_solve_time_s", 0.0)
+            zl = d.get("z")
+            if zl:
+                zrec[a][k] = zl
+            hold[a][k] = bool(d.get("holding", False))
+            if d.get("status") == "unstable":
+                unstable[a] = True
+        plant.step(currents)
+        for a in run_axes:
+            rec[a]["u_applied"][k] = plant.applied_current[a]
+    wall = time.perf_counter() - t_wall
+    t = (np.arange(n, dtype=np.int64) * period_ns) * 1e-9
+    out = {}
+    u_max = plant.nominal_params.valve.u_max
+    for a in run_axes:
+        ra = rec[a]
+        c = ctrls[a]
+        du_max = getattr(getattr(c, "mpc", None), "params", None)
+        du_max = du_max.du_max if du_max is not None else 0.005
+        met = compute_metrics(t, ra["r"], ra["y"], ra["u"], u_max=u_max, du_max=du_max, period_s=ts)
+        err = np.abs(ra["r"] - ra["y"])
+        if not np.all(np.isfinite(err)) or met["max_abs_error"] > 0.1 * (sc.axes[a].targets and
+                                                                          (2.0 if a == "slew" else 0.18)):
+            unstable[a] = True
+        fallbacks = int(getattr(getattr(c, "mpc", None), "fallbacks", 0))
+        out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"], u_applied=ra["u_applied"],
+                           z=zrec[a], load=ra["load"], p1=ra["p1"], p2=ra["p2"], v=ra["v"],
+                           solve_time_s=ra["st"], osqp_solve_time_s=ra["ost"], holding=hold[a],
+                           status="unstable" if unstable[a] else "ok", fallbacks=fallbacks, metrics=met)
+    name = cfg.name if cfg is not None else "custom"
+    return SimResult(scenario=sc.name, config=name, period_s=ts, axes=out, wall_s=wall)
+
+
+def hold_windows(trace: AxisTrace, last_s: float = 5.0) -> list[tuple[float, float]]:
+    """(start, end) of the last ``last_s`` seconds of every hold (reference constant, length >= last_s)."""
+    r, t = trace.r, trace.t
+    still = np.concatenate([[False], np.diff(r) == 0.0])
+    out = []
+    k = 0
+    n = r.size
+    while k < n:
+        if still[k]:
+            j = k
+            while j + 1 < n and still[j + 1]:
+                j += 1
+            if t[j] - t[k] >= last_s:
+                out.append((float(t[j] - last_s), float(t[j])))
+            k = j + 1
+        else:
+            k += 1
+    return out
+
+
+def format_metrics(res: SimResult) -> str:
+    """Markdown table of the metrics per axis (currents in mA for humans)."""
+    lines = [f"scenario {res.scenario}, controller {res.config}, RTF {res.real_time_factor:.1f}x",
+             "| axis | status | MEAE | SDAE | ITAE | IAE | max err | final err | RMS u mA | peak u mA | "
+             "u viol | du viol | fallbacks |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for a, tr in res.axes.items():
+        m = tr.metrics
+        lines.append(f"| {a} | {tr.status} | {m['MEAE']:.4e} | {m['SDAE']:.4e} | {m['ITAE']:.4e} | {m['IAE']:.4e} "
+                     f"| {m['max_abs_error']:.4e} | {m['final_abs_error']:.3e} | {m['rms_current_A'] * 1e3:.3f} "
+                     f"| {m['peak_current_A'] * 1e3:.3f} | {m.get('u_violations', 0)} | {m.get('du_violations', 0)} "
+                     f"| {tr.fallbacks} |")
+        for (t0, t1) in hold_windows(tr):
+            sel = (tr.t >= t0) & (tr.t <= t1)
+            pp = np.ptp(tr.y[sel])
+            lines.append(f"|   hold [{t0:.1f}, {t1:.1f}] s | p-p {pp:.3e} | | | | | | | | | | | |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="Offline closed-loop simulation (plant + controller + scenario).")
+    ap.add_argument("--scenario", default="paper_slew")
+    ap.add_argument("--controller", default="pltv_mpc", help="configuration name or YAML path")
+    ap.add_argument("--period", type=float, default=0.001, help="control period, s")
+    ap.add_argument("--duration", type=float, default=None, help="override the scenario duration, s")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    try:
+        res = simulate(args.scenario, args.controller, period_s=args.period, duration_s=args.duration,
+                       seed=args.seed)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_metrics(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
