@@ -54,6 +54,10 @@ CHECKPOINT_VERSION = 1
 
 Objective = Callable[[dict[str, Any]], float]
 
+#: Significant digits of decoded float values: decode(encode(v)) == v for values given with up
+#: to 12 digits (e.g. a base configuration seeded as particle 0), and readable YAML numbers.
+DECODE_DIGITS = 12
+
 
 # --------------------------------------------------------------------------------------------
 # Parameter space
@@ -64,6 +68,7 @@ class Param:
 
     kind "float": value = lo + x (hi - lo).
     kind "log":   value = 10 ** (log10 lo + x (log10 hi - log10 lo))  (lo, hi > 0).
+                  Float values are rounded to DECODE_DIGITS significant digits.
     kind "int":   value = lo + min(floor(x m), m - 1) with m = hi_eff - lo + 1 bins of equal
                   width; hi_eff = min(hi, value of parameter ``upper``) if ``upper`` is set
                   (that parameter must be an earlier "int"), so ``value <= upper`` always.
@@ -86,6 +91,10 @@ class Param:
             raise ValueError(f"Param {self.name}: int range needs integer bounds, got [{self.lo}, {self.hi}]")
         if self.upper is not None and self.kind != "int":
             raise ValueError(f"Param {self.name}: 'upper' is only supported for int parameters")
+
+
+def _round_sig(v: float, digits: int = DECODE_DIGITS) -> float:
+    return float(f"{v:.{digits}g}")
 
 
 class ParamSpace:
@@ -127,10 +136,10 @@ class ParamSpace:
         for xi, p in zip(x, self.params, strict=True):
             xi = float(xi)
             if p.kind == "float":
-                out[p.name] = p.lo + xi * (p.hi - p.lo)
+                out[p.name] = _round_sig(min(max(p.lo + xi * (p.hi - p.lo), p.lo), p.hi))
             elif p.kind == "log":
                 a, b = math.log10(p.lo), math.log10(p.hi)
-                out[p.name] = 10.0 ** (a + xi * (b - a))
+                out[p.name] = _round_sig(min(max(10.0 ** (a + xi * (b - a)), p.lo), p.hi))
             else:
                 lo, hi = int(p.lo), self._int_hi(p, out)
                 m = hi - lo + 1

@@ -1,0 +1,223 @@
+"""PSO tuning on the real closed loop (SPEC 4.3, 4.4): objective, CLI, outputs, backends, shipped sets."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from drillarm_control.ahp import objective_weights
+from drillarm_control.configs import (
+    config_from_parameters,
+    flatten_axis,
+    list_configs,
+    load_config,
+    make_controller,
+)
+from drillarm_control.objective import (
+    FINAL_ERROR_FLOOR,
+    TUNING_SCENARIO,
+    ClosedLoopObjective,
+    make_objective,
+    mpc_space,
+    run_axis,
+    with_params,
+)
+from drillarm_control.pso import DaskBackend, ProcessBackend, PSOOptions, run_pso
+from drillarm_control.simulate import simulate
+from drillarm_control.tune import main as tune_main
+
+# the controller's OSQP wrapper warns once per setup about a future default; not ours to fix here
+pytestmark = pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")
+
+PAPER_OPTIMUM = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}  # SPEC 4.2
+
+
+def _norm_config() -> str:
+    # SPEC 4.3: normalise by the untuned controller (ltv_mpc); pltv_mpc until that file is shipped
+    return "ltv_mpc" if "ltv_mpc" in list_configs() else "pltv_mpc"
+
+
+@pytest.fixture(scope="module")
+def slew_objective():
+    return make_objective("slew", "pltv_mpc", norm_config=_norm_config())
+
+
+# ---------------------------------------------------------------------------- the loop and J
+@pytest.mark.parametrize("axis,config", [("slew", "pltv_mpc"), ("pitch", "pid")])
+def test_objective_loop_equals_the_offline_simulator(axis, config):
+    res = simulate(TUNING_SCENARIO[axis], config, axes=(axis,))
+    out = run_axis(axis, TUNING_SCENARIO[axis], load_config(config))
+    assert out.complete
+    tr = res.axes[axis]
+    np.testing.assert_array_equal(out.t, tr.t)
+    np.testing.assert_array_equal(out.r, tr.r)
+    np.testing.assert_array_equal(out.y, tr.y)
+    np.testing.assert_array_equal(out.u, tr.u)
+
+
+def test_improved_objective_is_normalised_by_the_untuned_controller(slew_objective):
+    from dataclasses import replace
+
+    obj, info = slew_objective
+    w = objective_weights().weights
+    assert obj.weights == pytest.approx(w) and sum(w) == pytest.approx(1.0)
+    t = info["norm_terms"]
+    assert t["ITAE"] > 0 and 0 < t["U2"] < 0.020**2 * 3.0 and t["E_T"] >= 0  # U2 in A^2 s over 3 s
+    # J of the normalising controller itself is the sum of the weights (1), less where E_T was floored
+    expected = w[0] + w[1] + w[2] * t["E_T"] / max(t["E_T"], FINAL_ERROR_FLOOR["slew"])
+    assert obj.cost_of_terms(t) == pytest.approx(expected, rel=1e-12)
+    norm = load_config(info["norm_config"])
+    own = {k: getattr(norm.axis("slew").get("mpc"), k) for k in PAPER_OPTIMUM}
+    ev = replace(obj, base=norm).evaluate(own)
+    assert ev["complete"] and ev["cost"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_early_stop_returns_a_lower_bound_above_the_bound(slew_objective):
+    obj, _ = slew_objective
+    p = {"Np": 15, "Nc": 5, "Q": 2e14, "R": 8e4, "S": 600.0}
+    full = obj.evaluate(p)
+    assert full["complete"]
+    cut = obj.evaluate(p, bound=0.3 * full["cost"])
+    assert cut["reason"] == "bound"
+    assert 0.3 * full["cost"] < cut["cost"] <= full["cost"]
+    # a bound the particle stays under changes nothing
+    assert obj.evaluate(p, bound=2.0 * full["cost"])["cost"] == full["cost"]
+
+
+def test_diverging_particle_gets_the_finite_penalty_not_a_crash(slew_objective):
+    obj, _ = slew_objective
+    from dataclasses import replace
+
+    strict = replace(obj, divergence_factor=0.05, penalty=777.0)  # any real step response exceeds it
+    ev = strict.evaluate(PAPER_OPTIMUM)
+    assert ev["cost"] == 777.0 and ev["reason"] == "diverged" and not ev["complete"]
+
+
+def test_bad_objective_settings_rejected(slew_objective):
+    obj, _ = slew_objective
+    with pytest.raises(ValueError, match="norms"):
+        ClosedLoopObjective("improved", "slew", obj.base, "step_slew", norms=(0.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="kind"):
+        ClosedLoopObjective("ise", "slew", obj.base, "step_slew")
+    with pytest.raises(ValueError, match="unknown parameter"):
+        mpc_space(overrides={"P": (1.0, 2.0)})
+
+
+def test_every_particle_config_is_valid_and_obeys_the_ranges(slew_objective):
+    obj, _ = slew_objective
+    space = mpc_space(tune_w0=True)
+    xs = np.random.default_rng(1).random((300, space.dim))
+    xs[:8] = np.array([[0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1], [1, 0, 1, 0, 1, 0], [0, 1, 0, 1, 0, 1]] * 2)
+    for x in xs:
+        p = space.decode(x)
+        cfg = with_params(obj.base, "slew", p)  # validated by the configuration parser
+        mp = cfg.axis("slew").get("mpc")
+        assert 5 <= mp.Np <= 20 and 2 <= mp.Nc <= min(15, mp.Np)
+        assert cfg.axis("slew").get("eso").w0 == pytest.approx(p["w0"])
+        assert cfg.axis("pitch") == obj.base.axis("pitch")  # the other axis is untouched
+
+
+# ---------------------------------------------------------------------------- backends
+def test_dask_and_local_process_backends_identical_on_the_real_objective(slew_objective):
+    from distributed import Client, LocalCluster
+
+    obj, _ = slew_objective
+    space, opts = mpc_space(), PSOOptions(swarm_size=3, iterations=2)
+    with ProcessBackend(workers=2) as pb:
+        local = run_pso(obj, space, opts, seed=21, backend=pb, progress=False, problem=obj.describe())
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cl, \
+            Client(cl) as client:
+        dask = run_pso(obj, space, opts, seed=21, backend=DaskBackend(client=client), progress=False,
+                       problem=obj.describe())
+    assert local.best_params == dask.best_params and local.best_cost == dask.best_cost
+    np.testing.assert_array_equal(local.evaluated_x, dask.evaluated_x)
+    np.testing.assert_array_equal(local.evaluated_costs, dask.evaluated_costs)
+
+
+# ---------------------------------------------------------------------------- CLI
+def _tune(tmp_path, *extra):
+    args = ["--controller", "mpc", "--axis", "slew", "--swarm", "3", "--iterations", "3", "--seed", "5",
+            "--workers", "1", "--norm-config", _norm_config(), "--no-validate", "--no-progress",
+            "--out", str(tmp_path), *extra]
+    assert tune_main(args) == 0
+    return (yaml.safe_load((tmp_path / "pltv_mpc_tuned.yaml").read_text()),
+            json.loads((tmp_path / "pltv_mpc_tuned.json").read_text()))
+
+
+def test_cli_outputs_load_in_the_controller_config_loader(tmp_path, capsys):
+    data, record = _tune(tmp_path)
+    out = capsys.readouterr().out
+    assert "AHP weights: tracking=" in out and "CR=" in out
+    path = tmp_path / "pltv_mpc_tuned.yaml"
+    cfg = load_config(path)  # the configuration loader reads the file as is
+    best = record["axes"]["slew"]["pso"]["best_params"]
+    mp = cfg.axis("slew").get("mpc")
+    assert {k: getattr(mp, k) for k in best} == best
+    assert list(data) == ["/**"] and data["/**"]["ros__parameters"]["kind"] == "eso_mpc"
+    # the node's path: flat ROS parameters (slew.mpc.Np, ...) back into a configuration
+    flat = {**flatten_axis(cfg, "slew"), **flatten_axis(cfg, "pitch")}
+    again = config_from_parameters(flat, "eso_mpc")
+    assert again.axis("slew").get("mpc") == mp
+    make_controller("slew", path)
+    for name in ("pltv_mpc_tuned_slew_checkpoint.json", "pltv_mpc_tuned_slew_convergence.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    hist = record["axes"]["slew"]["pso"]
+    assert len(hist["history"]) == 3 and len(hist["evaluations"]["costs"]) == 9
+    assert np.all(np.diff([h["best_cost"] for h in hist["history"]]) <= 0)
+    # particle 0 is the base configuration (the paper's optimum), so the result is never worse
+    first = dict(zip(hist["evaluations"]["names"], hist["evaluations"]["params"][0], strict=True))
+    assert first == PAPER_OPTIMUM
+    assert hist["best_cost"] <= hist["evaluations"]["costs"][0]
+
+
+def test_cli_resume_after_a_stop_gives_the_uninterrupted_result(tmp_path):
+    full_dir, part_dir = tmp_path / "full", tmp_path / "part"
+    full, full_rec = _tune(full_dir)
+    _tune(part_dir, "--max-iterations", "1")
+    resumed, rec = _tune(part_dir, "--resume")
+    assert resumed["/**"]["ros__parameters"]["slew"] == full["/**"]["ros__parameters"]["slew"]
+    a, b = full_rec["axes"]["slew"]["pso"], rec["axes"]["slew"]["pso"]
+    assert a["evaluations"] == b["evaluations"]
+    assert a["history"][-1]["best_cost"] == b["history"][-1]["best_cost"]
+
+
+def test_cli_rejects_bad_input(tmp_path, capsys):
+    assert tune_main(["--controller", "pid", "--base", "pltv_mpc", "--out", str(tmp_path)]) == 2
+    assert "needs 'pid'" in capsys.readouterr().err
+    assert tune_main(["--range", "Q=2e10", "--out", str(tmp_path)]) == 2
+
+
+# ---------------------------------------------------------------------------- shipped sets
+@pytest.mark.parametrize("axis", ["slew", "pitch"])
+def test_shipped_tuned_mpc_beats_the_paper_optimum_on_the_improved_objective(axis):
+    if "pltv_mpc_tuned" not in list_configs():
+        pytest.skip("pltv_mpc_tuned.yaml not shipped yet")
+    tuned = load_config("pltv_mpc_tuned")
+    obj, _ = make_objective(axis, tuned, norm_config=_norm_config())
+    paper = ClosedLoopObjective(obj.kind, axis, with_params(tuned, axis, PAPER_OPTIMUM), obj.scenario,
+                                weights=obj.weights, norms=obj.norms)
+    mp = tuned.axis(axis).get("mpc")
+    own = {k: getattr(mp, k) for k in PAPER_OPTIMUM}
+    j_tuned, j_paper = obj.evaluate(own), paper.evaluate(PAPER_OPTIMUM)
+    assert j_tuned["complete"] and j_paper["complete"]
+    assert j_tuned["cost"] < j_paper["cost"]
+
+
+@pytest.mark.parametrize("kind", ["pid", "adrc"])
+@pytest.mark.parametrize("axis", ["slew", "pitch"])
+def test_shipped_baselines_tuned_by_itae_beat_the_paper_gains(kind, axis):
+    name = f"{kind}_tuned"
+    if name not in list_configs():
+        pytest.skip(f"{name}.yaml not shipped yet")
+    obj, info = make_objective(axis, name, norm_config=kind)
+    section = obj.base.axis(axis).get(kind)
+    from dataclasses import fields
+
+    own = {f.name: getattr(section, f.name) for f in fields(section)
+           if f.name in ("Kp", "Ki", "Kd", "k1", "k2", "k3", "b0", "w", "r0")}
+    ev = obj.evaluate(own)
+    # J = ITAE / ITAE(paper gains) on the same step test
+    assert ev["complete"] and ev["cost"] < 1.0
+    assert ev["terms"]["ITAE"] < info["norm_terms"]["ITAE"]
