@@ -1,0 +1,295 @@
+"""recorder_node: record every drillarm topic into a rosbag2 MCAP bag (SPEC 8).
+
+    ros2 run drillarm_bringup recorder_node --ros-args -p out_dir:=runs -p name:=my_run \\
+        -p axes:="['slew','pitch']" -p scenario:=paper_slew -p controller:=pltv_mpc -p mode:=lockstep
+
+Subscribes to ``drillarm_msgs_py.topics.all_topics(axes)`` (the per-axis topics, ``/clock``
+and ``/diagnostics``) with the contract's QoS (``drillarm_msgs_py.qos.for_kind``) as *raw*
+subscriptions: the serialized CDR bytes go into the bag as received. Per message the only
+Python work is one ``time.time_ns()``, a peek at the 8-byte stamp that every drillarm type
+starts with (``header.stamp`` / ``clock``, right after the 4-byte CDR encapsulation header)
+and the append to the current MCAP chunk.
+
+Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
+- ``log_time`` = wall-clock receive time (ns since the Unix epoch, taken when the executor
+  hands the message to Python); ``publish_time`` = the message's own stamp (sample time; sim
+  time in lockstep). The recorder ignores ``use_sim_time`` (forced False): it needs no clock.
+- Chunks of ``chunk_size_kib`` and a flush every ``flush_period_s`` of wall time: a SIGKILL
+  loses at most that much.
+- SIGINT / SIGTERM: the bag is finalised (MCAP summary, ``metadata.yaml``) and the node exits 0.
+- An existing bag folder is never overwritten: the node logs an error and exits with code 2.
+- Self-describing: parameters ``scenario``, ``controller``, ``mode``, ``axes``, ``period_s`` are
+  written to the MCAP metadata record ``drillarm`` (at start) and ``metadata.yaml`` custom_data.
+
+Gaps and late messages (reported in the log at the end and on ``/diagnostics`` every
+``diagnostics_period_s``): per periodic topic (all but /diagnostics), a stamp not later than
+the previous one counts as *late*; the *gaps* are the sample stamps missing between the first
+and the last stamp, ``round((last - first) / period) + 1 - (received - late)``, with ``period``
+= ``period_s`` (or, when 0, the smallest stamp step seen). A gap means the publisher skipped
+that sample or the message was lost before the recorder (a reliable KEEP_LAST reader that
+falls more than ``depth`` messages behind); the two cannot be told apart here. The end-of-run
+log also compares each topic's count with the number of ``/clock`` ticks.
+"""
+from __future__ import annotations
+
+import signal
+import struct
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from drillarm_msgs_py import conversions, qos, topics, types
+
+from .bag import BagWriter
+
+NS = 1_000_000_000
+_STAMP_LE = struct.Struct("<iI").unpack_from
+_STAMP_BE = struct.Struct(">iI").unpack_from
+
+
+@dataclass(frozen=True)
+class RecorderParams:
+    """ROS parameters of recorder_node (SI units)."""
+
+    out_dir: str = "runs"
+    """Folder that receives the bag folder."""
+    name: str = ""
+    """Bag folder name; '' -> ``drillarm_<YYYYmmdd-HHMMSS>``."""
+    axes: tuple[str, ...] = topics.AXES
+    """Axes whose topics are recorded."""
+    scenario: str = ""
+    controller: str = ""
+    mode: str = ""
+    """Run description (lockstep|realtime), stored in the bag so it is self-describing."""
+    period_s: float = 0.001
+    """Expected sample period in s for gap counting; 0 -> the smallest stamp step seen."""
+    chunk_size_kib: int = 256
+    """MCAP chunk size, KiB (uncompressed)."""
+    flush_period_s: float = 1.0
+    """Wall-clock period in s of forced chunk flushes (bounds the loss on SIGKILL)."""
+    diagnostics_period_s: float = 1.0
+    """Wall-clock period in s of the recorder's /diagnostics status."""
+    compression: str = "none"
+    """MCAP chunk compression: none | zstd | lz4."""
+
+    def validate(self) -> None:
+        for a in self.axes:
+            topics.sensor(a)  # ValueError for an unknown axis
+        if not self.axes:
+            raise ValueError("axes is empty: nothing to record")
+        if self.period_s < 0:
+            raise ValueError(f"period_s must be >= 0, got {self.period_s}")
+        if self.chunk_size_kib <= 0 or self.flush_period_s <= 0 or self.diagnostics_period_s <= 0:
+            raise ValueError("chunk_size_kib, flush_period_s and diagnostics_period_s must be positive")
+        if "/" in self.name or self.name in (".", ".."):
+            raise ValueError(f"name must be a plain folder name, got {self.name!r}")
+
+    def bag_name(self) -> str:
+        return self.name or time.strftime("drillarm_%Y%m%d-%H%M%S")
+
+
+@dataclass
+class TopicStats:
+    """Per-topic counters updated on the hot path (plain attributes, no method calls)."""
+
+    topic: str
+    periodic: bool
+    count: int = 0
+    late: int = 0
+    first: int = 0
+    last: int = 0
+    min_step: int = 2**62
+
+    def gaps(self, period_ns: int) -> int:
+        if not self.periodic or self.count - self.late < 2:
+            return 0
+        step = period_ns if period_ns > 0 else self.min_step
+        expected = round((self.last - self.first) / step) + 1
+        return max(0, expected - (self.count - self.late))
+
+
+@dataclass
+class RecorderStats:
+    topics: dict[str, TopicStats] = field(default_factory=dict)
+
+    def totals(self, period_ns: int) -> tuple[int, int, int]:
+        n = sum(s.count for s in self.topics.values())
+        gaps = sum(s.gaps(period_ns) for s in self.topics.values())
+        late = sum(s.late for s in self.topics.values())
+        return n, gaps, late
+
+
+def make_callback(write, channel_id: int, st: TopicStats):
+    """The raw-subscription callback of one topic: receive time, stamp peek, append, count."""
+    now = time.time_ns
+
+    def on_message(data: bytes) -> None:
+        t = now()
+        try:
+            sec, nsec = (_STAMP_LE if data[1] else _STAMP_BE)(data, 4)
+            stamp = sec * NS + nsec
+        except (struct.error, IndexError):
+            stamp = 0
+        write(channel_id, t, stamp if stamp > 0 else 0, data)
+        if st.count:
+            d = stamp - st.last
+            if d > 0:
+                st.last = stamp
+                if d < st.min_step:
+                    st.min_step = d
+            else:
+                st.late += 1
+        else:
+            st.first = st.last = stamp
+        st.count += 1
+
+    return on_message
+
+
+def _declare_params(node) -> RecorderParams:
+    d = RecorderParams()
+    vals = {}
+    for k, v in asdict(d).items():
+        default = list(v) if isinstance(v, tuple) else v
+        vals[k] = node.declare_parameter(k, default).value
+    vals["axes"] = tuple(vals["axes"])
+    p = RecorderParams(**vals)
+    p.validate()
+    return p
+
+
+class Recorder:
+    """Subscriptions, bag and bookkeeping of recorder_node (owns no executor)."""
+
+    def __init__(self, node, params: RecorderParams) -> None:
+        from rclpy.clock import Clock, ClockType
+
+        self.node = node
+        self.params = params
+        self.log = node.get_logger()
+        self.bag_dir = Path(params.out_dir) / params.bag_name()
+        self.custom = {"scenario": params.scenario, "controller": params.controller, "mode": params.mode,
+                       "axes": ",".join(params.axes), "period_s": repr(float(params.period_s)),
+                       "recorder": "drillarm_bringup/recorder_node"}
+        self.bag = BagWriter(self.bag_dir, chunk_size=params.chunk_size_kib * 1024,
+                             compression=params.compression, custom_data=self.custom)
+        self.bag.add_metadata("drillarm", self.custom)
+        self.period_ns = int(round(params.period_s * NS))
+        self.stats = RecorderStats()
+        self.subs = []
+        for name in topics.all_topics(params.axes):
+            kind = types.kind_of(name)
+            profile = qos.for_kind(kind)
+            cid = self.bag.add_topic(name, types.TYPE_NAMES[kind], [profile])
+            st = TopicStats(name, periodic=kind != "diagnostics")
+            self.stats.topics[name] = st
+            self.subs.append(node.create_subscription(types.MESSAGE_TYPES[kind], name,
+                                                      make_callback(self.bag.write, cid, st),
+                                                      profile, raw=True))
+        self.diag_pub = node.create_publisher(types.MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.t0 = time.monotonic()
+        self._last_diag = (self.t0, 0)
+        self.timers = [node.create_timer(params.flush_period_s, self.bag.flush, clock=steady),
+                       node.create_timer(params.diagnostics_period_s, self.publish_diagnostics, clock=steady)]
+        self.log.info(f"recording {len(self.subs)} topics to {self.bag_dir}")
+
+    def status(self) -> tuple[str, str, dict[str, object]]:
+        n, gaps, late = self.stats.totals(self.period_ns)
+        now = time.monotonic()
+        t_prev, n_prev = self._last_diag
+        rate = (n - n_prev) / (now - t_prev) if now > t_prev else 0.0
+        self._last_diag = (now, n)
+        values: dict[str, object] = {"messages": n, "gaps": gaps, "late": late,
+                                     "messages_per_s": round(rate, 1),
+                                     "bytes_written": self.bag.bytes_written, "bag": str(self.bag_dir)}
+        for s in self.stats.topics.values():
+            g = s.gaps(self.period_ns)
+            if g or s.late:
+                values[f"gaps {s.topic}"] = g
+                values[f"late {s.topic}"] = s.late
+        level = "WARN" if gaps or late else "OK"
+        return level, f"{n} messages, {gaps} gaps, {late} late", values
+
+    def publish_diagnostics(self) -> None:
+        level, msg, values = self.status()
+        st = conversions.diagnostic_status("recorder", "drillarm", level, msg, values)
+        self.diag_pub.publish(conversions.diagnostic_array(time.time_ns(), [st]))
+
+    def report(self) -> str:
+        clock = self.stats.topics.get(topics.CLOCK)
+        ticks = clock.count if clock else 0
+        lines = [f"bag {self.bag_dir}: {self.bag.message_count} messages",
+                 f"{'topic':40s} {'count':>8s} {'gaps':>6s} {'late':>6s} {'vs /clock':>9s}"]
+        for s in self.stats.topics.values():
+            vs = f"{s.count - ticks:+d}" if s.periodic and ticks else ""
+            lines.append(f"{s.topic:40s} {s.count:8d} {s.gaps(self.period_ns):6d} {s.late:6d} {vs:>9s}")
+        return "\n".join(lines)
+
+    def close(self) -> None:
+        if self.bag.closed:
+            return
+        self.bag.close()
+        _, gaps, late = self.stats.totals(self.period_ns)
+        flag = " (GAPS/LATE MESSAGES)" if gaps or late else ""
+        text = f"bag finalised{flag}\n{self.report()}"
+        if gaps or late:
+            self.log.warning(text)
+        else:
+            self.log.info(text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+
+    # Own SIGINT/SIGTERM handling: the handler only sets a flag, checked between bounded spin
+    # slices. (rclpy's handlers raise KeyboardInterrupt, which can be swallowed when it fires
+    # inside a callback, and a background job of a non-interactive shell inherits SIGINT as
+    # ignored; with these handlers both signals always finalise the bag.)
+    stop = []
+
+    def on_signal(signum, _frame):
+        stop.append(signum)
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = rclpy.create_node("recorder_node")
+    rec = None
+    try:
+        # The recorder needs no ROS clock; a sim-time /clock subscription would only cost CPU.
+        node.set_parameters([Parameter("use_sim_time", value=False)])
+        try:
+            params = _declare_params(node)
+            rec = Recorder(node, params)
+        except (ValueError, FileExistsError) as exc:
+            node.get_logger().error(str(exc))
+            return 2
+        executor = EventsExecutor()
+        executor.add_node(node)
+        # rclpy 7.1.6: EventsExecutor.spin() without a timeout busy-waits and ignores shutdown;
+        # spin in bounded slices instead.
+        never = Future()
+        try:
+            while not stop and rclpy.ok():
+                executor.spin_until_future_complete(never, timeout_sec=0.2)
+        except ExternalShutdownException:
+            pass
+    finally:
+        if rec is not None:
+            rec.close()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
