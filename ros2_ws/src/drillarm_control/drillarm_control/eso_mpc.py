@@ -57,6 +57,14 @@ class StandstillParams:
     """Enter hold only while |z2| (estimated velocity) is below this (rad/s or m/s)."""
     settle_periods: int = 20
     """Conditions must hold this many consecutive periods before hold is entered."""
+    stuck_tol: float = 1e-9
+    """|y_k - y_(k-1)| at or below this counts as 'not moving' (rad or m)."""
+    stuck_periods: int = 3
+    """Consecutive 'not moving' periods after which the axis is taken as stuck."""
+    z4_tau: float = 0.2
+    """Time constant of the slow disturbance estimate used while stuck, s."""
+    stuck_reset: bool = True
+    """While stuck, reset the ESO to rest at the measurement with the slow z4."""
 
     def validate(self, prefix: str = "standstill") -> StandstillParams:
         for name in ("window", "exit_window", "velocity"):
@@ -65,6 +73,12 @@ class StandstillParams:
                 raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
         if self.exit_window < self.window:
             raise ValueError(f"{prefix}: exit_window ({self.exit_window}) must be >= window ({self.window})")
+        if not (math.isfinite(self.stuck_tol) and self.stuck_tol >= 0):
+            raise ValueError(f"{prefix}: stuck_tol must be >= 0, got {self.stuck_tol!r}")
+        if not (math.isfinite(self.z4_tau) and self.z4_tau > 0):
+            raise ValueError(f"{prefix}: z4_tau must be a time > 0 s, got {self.z4_tau!r}")
+        if not isinstance(self.stuck_periods, int) or self.stuck_periods < 1:
+            raise ValueError(f"{prefix}: stuck_periods must be an integer >= 1, got {self.stuck_periods!r}")
         if not isinstance(self.settle_periods, int) or self.settle_periods < 1:
             raise ValueError(f"{prefix}: settle_periods must be an integer >= 1, got {self.settle_periods!r}")
         return self
@@ -113,6 +127,7 @@ class EsoMpcController:
         self.ts = float(ts)
         self.preview = mpc.params.Np
         self.supervisor = StandstillSupervisor(standstill)
+        self.sp = standstill
         self.max_dropouts = int(max_dropouts)
         self.du_max = mpc.params.du_max
         self._w = np.zeros(self.preview)
@@ -130,6 +145,9 @@ class EsoMpcController:
         self.z4_hold = 0.0
         self.dropouts = 0
         self.dropouts_in_row = 0
+        self.y_prev = float(position)
+        self.stuck_count = 0
+        self.z4_slow = 0.0
         self.steps = 0
         self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": self.eso.z.tolist(),
                             "rejected_inputs": 0, "holding": False}
@@ -151,6 +169,17 @@ class EsoMpcController:
             if not hasattr(self, "_p1"):
                 self._p1 = self._p2 = self.model.p_s / 2
         pm1, pm2 = self._p1, self._p2
+        stuck = False
+        if status == "ok" and self.sp.enabled:
+            y = float(position)
+            self.stuck_count = self.stuck_count + 1 if abs(y - self.y_prev) <= self.sp.stuck_tol else 0
+            self.y_prev = y
+            stuck = self.stuck_count >= self.sp.stuck_periods
+            if stuck and self.sp.stuck_reset:
+                z[0], z[1], z[2] = y, 0.0, 0.0
+                z[3] = K.stuck_disturbance(self.model.pv, pm1, pm2)
+            elif not stuck:
+                self.z4_slow += min(self.ts / self.sp.z4_tau, 1.0) * (float(z[3]) - self.z4_slow)
         if self.dropouts_in_row > self.max_dropouts or not np.all(np.isfinite(z)):
             # no usable measurement for too long (or a broken estimate): close the valve
             self.u = 0.0
@@ -168,8 +197,7 @@ class EsoMpcController:
         holding = self.supervisor.update(r, n, float(position) if status == "ok" else y_est, float(z[1]))
         ref_eff = self._ref_eff
         if holding:
-            if not self._was_holding():
-                self.z4_hold = float(z[3])
+            self.z4_hold = K.stuck_disturbance(self.model.pv, pm1, pm2)
             z[3] = self.z4_hold
             ref_eff[:] = y_est
             w_seq = self._w * 0.0
@@ -201,7 +229,7 @@ class EsoMpcController:
             "osqp_solve_time_s": info.get("osqp_solve_time_s", 0.0), "qp_status": info.get("qp_status"),
             "fallbacks": self.mpc.fallbacks, "iterations": info.get("iterations", 0),
             "z": z.tolist(), "rejected_inputs": self.dropouts, "holding": holding,
-            "u_effective_A": self.u, "friction_ff": float(self._w[0]), "hold_entries": self.supervisor.entries,
+            "u_effective_A": self.u, "stuck": stuck, "friction_ff": float(self._w[0]), "hold_entries": self.supervisor.entries,
         }
         return i
 

@@ -17,7 +17,7 @@ from numba import njit
 # --- layout of the model parameter vector pv (see model.py) ------------------------------
 KIND = 0          # 0 slew, 1 pitch
 # slew
-S_A1, S_A2, S_BQ, S_PS = 1, 2, 3, 4
+S_A1, S_A2, S_BQ, S_PS, S_DM = 1, 2, 3, 4, 5
 # pitch
 P_BETA, P_A1, P_A2, P_V10, P_V20, P_L, P_M, P_BC, P_CIC, P_G, P_PS, P_P0 = range(1, 13)
 # friction (both): T_f(w) on the friction shaft, w = F_N * v_output
@@ -181,6 +181,20 @@ def model_xi(pv, y, p1, p2):
         return 0.0
     v1, v2 = _pitch_volumes(pv, y)
     return -pv[P_BETA] * pv[P_CIC] * (pv[P_A1] / v1 + pv[P_A2] / v2) * (p1 - p2) / pv[P_M]
+
+
+@njit(cache=True)
+def stuck_disturbance(pv, p1, p2):
+    """z4 of a stuck axis whose chamber pressures are held (x3' units).
+
+    At zero speed the model's x3' vanishes exactly when the valve supplies the leakage that
+    keeps the measured pressures constant. Pitch: xi already holds the measured leakage, so
+    d = 0. Slew: the model folds the leakage into the load term, so with the hydraulic
+    torque D_m p_L standing in for the load, d = -(C_im / (n J_t V)) D_m p_L.
+    """
+    if pv[KIND] == 0.0:
+        return -pv[F_LEAK] * pv[S_DM] * (p1 - p2)
+    return 0.0
 
 
 @njit(cache=True)

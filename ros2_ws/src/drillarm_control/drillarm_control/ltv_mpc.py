@@ -73,7 +73,7 @@ class MPCParams:
     """OSQP absolute tolerance."""
     eps_rel: float = 1e-7
     """OSQP relative tolerance."""
-    max_iter: int = 400
+    max_iter: int = 1000
     """OSQP iteration limit; reaching it counts as a failed solve (fallback)."""
 
     def validate(self, prefix: str = "mpc") -> MPCParams:
@@ -306,7 +306,7 @@ class LTVMPC:
             ws = np.zeros(self.n_var)
             ws[: pr.Nc - 1] = self.plan[1:] * 1e3
             self._solver.warm_start(x=ws)
-            res = self._solver.solve()
+            res = self._solver.solve(raise_error=False)
             status = res.info.status
             osqp_time = res.info.solve_time
             iters = res.info.iter

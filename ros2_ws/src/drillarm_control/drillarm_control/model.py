@@ -128,6 +128,7 @@ def build_model(axis: str, plant_params=None, friction_eps: float | None = None)
         # b = D_m k_v K_q / (n J_t V) with K_q = c_d w_v sqrt((p_s - sgn(u) p_L)/rho)
         pv[K.S_BQ] = s.D_m * va.k_v * va.c_d * va.w_v / math.sqrt(fl.rho) / (s.n * jt * v)
         pv[K.S_PS] = fl.p_s
+        pv[K.S_DM] = s.D_m
         fr = s.friction
         pv[K.F_N] = s.n
         pv[K.F_INVJ] = 1.0 / jt

@@ -7,9 +7,9 @@
     description: "ADRC, paper gains (u in mA)"
     slew:
       adrc: {k1: 50.0, k2: 10.0, k3: 3.0, b0: 80.0, w: 30.0, r0: 10.0, h0_periods: 10.0, gain_unit: 1.0e-3}
-      deadzone: {mode: smooth, width: 1.0e-4}
+      deadzone: {mode: hard, width: 1.0e-4}
       monitor: {max_error: 0.0}
     pitch:
       adrc: {k1: 50.0, k2: 10.0, k3: 3.0, b0: 80.0, w: 30.0, r0: 10.0, h0_periods: 10.0, gain_unit: 1.0e-3}
-      deadzone: {mode: smooth, width: 1.0e-4}
+      deadzone: {mode: hard, width: 1.0e-4}
       monitor: {max_error: 0.0}

@@ -7,9 +7,9 @@
     description: "PID, paper gains (u in mA)"
     slew:
       pid: {Kp: 40.0, Ki: 10.0, Kd: 2.0, gain_unit: 1.0e-3, tau_d: 0.005}
-      deadzone: {mode: smooth, width: 1.0e-4}
+      deadzone: {mode: hard, width: 1.0e-4}
       monitor: {max_error: 0.0}
     pitch:
       pid: {Kp: 40.0, Ki: 10.0, Kd: 2.0, gain_unit: 1.0e-3, tau_d: 0.005}
-      deadzone: {mode: smooth, width: 1.0e-4}
+      deadzone: {mode: hard, width: 1.0e-4}
       monitor: {max_error: 0.0}

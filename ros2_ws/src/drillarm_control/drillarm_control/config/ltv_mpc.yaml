@@ -1,0 +1,31 @@
+# LTV-MPC, untuned (SPEC 7 "LTV-MPC (untuned)"): the same controller as pltv_mpc with a documented
+# default weight set = the centre of the SPEC 4.3 PSO search box: Np 12 (of 5..20), Nc 5, Q = 6.3e12
+# (geometric centre of 2e10..2e15), R = 5e4 (of 5e3..5e5), S = 1000 (of 500..1500).
+# Weights act on y in rad (slew) or m (pitch) and on u, du in mA (SPEC 4.2); other values SI.
+# Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
+# weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
+# separate pitch Q was needed (PSO may still find one).
+# Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
+# deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
+# law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
+# Standstill supervision is only needed on the pitch axis (the worm-geared slew settles
+# without it: hold peak-to-peak ~1e-5 rad).
+# ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
+/**:
+  ros__parameters:
+    config_name: ltv_mpc
+    kind: eso_mpc
+    description: "ESO + LTV-MPC + friction feedforward, untuned default weights"
+    slew:
+      mpc: {Np: 12, Nc: 5, Q: 6.3e+12, R: 5.0e+4, S: 1000.0, rho: 1.0e+15, du_max: 0.005}
+      eso: {w0: 100.0}
+      friction: {mode: reference, eps: 0.0, clip_fraction: 0.25}
+      deadzone: {mode: hard, width: 1.0e-4}
+      standstill: {enabled: false}
+    pitch:
+      mpc: {Np: 12, Nc: 5, Q: 6.3e+12, R: 5.0e+4, S: 1000.0, rho: 1.0e+15, du_max: 0.005}
+      eso: {w0: 100.0}
+      friction: {mode: reference, eps: 0.0, clip_fraction: 0.25}
+      deadzone: {mode: hard, width: 1.0e-4}
+      standstill: {enabled: true, window: 1.5e-5, exit_window: 4.0e-5, velocity: 1.0e-3, settle_periods: 20,
+                   stuck_tol: 1.0e-9, stuck_periods: 3, stuck_reset: true}

@@ -1,0 +1,30 @@
+# PLTV-MPC without friction compensation (SPEC 7, Tables 4-5): identical to pltv_mpc except
+# friction.mode = off, so the ESO alone absorbs friction.
+# Weights act on y in rad (slew) or m (pitch) and on u, du in mA (SPEC 4.2); other values SI.
+# Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
+# weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
+# separate pitch Q was needed (PSO may still find one).
+# Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
+# deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
+# law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
+# Standstill supervision is only needed on the pitch axis (the worm-geared slew settles
+# without it: hold peak-to-peak ~1e-5 rad).
+# ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
+/**:
+  ros__parameters:
+    config_name: pltv_mpc_nofric
+    kind: eso_mpc
+    description: "PLTV-MPC without friction feedforward (SPEC 7 ablation)"
+    slew:
+      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
+      eso: {w0: 100.0}
+      friction: {mode: "off", eps: 0.0, clip_fraction: 0.25}
+      deadzone: {mode: hard, width: 1.0e-4}
+      standstill: {enabled: false}
+    pitch:
+      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
+      eso: {w0: 100.0}
+      friction: {mode: "off", eps: 0.0, clip_fraction: 0.25}
+      deadzone: {mode: hard, width: 1.0e-4}
+      standstill: {enabled: true, window: 1.5e-5, exit_window: 4.0e-5, velocity: 1.0e-3, settle_periods: 20,
+                   stuck_tol: 1.0e-9, stuck_periods: 3, stuck_reset: true}
