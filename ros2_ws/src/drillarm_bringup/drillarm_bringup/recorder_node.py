@@ -123,6 +123,7 @@ class RecorderStats:
 def make_callback(write, channel_id: int, st: TopicStats):
     """The raw-subscription callback of one topic: receive time, stamp peek, append, count."""
     now = time.time_ns
+    periodic = st.periodic
 
     def on_message(data: bytes) -> None:
         t = now()
@@ -132,6 +133,9 @@ def make_callback(write, channel_id: int, st: TopicStats):
         except (struct.error, IndexError):
             stamp = 0
         write(channel_id, t, stamp if stamp > 0 else 0, data)
+        if not periodic:  # several publishers, irregular (/diagnostics): no stamp bookkeeping
+            st.count += 1
+            return
         if st.count:
             d = stamp - st.last
             if d > 0:
