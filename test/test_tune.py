@@ -166,10 +166,14 @@ def test_cli_outputs_load_in_the_controller_config_loader(tmp_path, capsys):
     hist = record["axes"]["slew"]["pso"]
     assert len(hist["history"]) == 3 and len(hist["evaluations"]["costs"]) == 9
     assert np.all(np.diff([h["best_cost"] for h in hist["history"]]) <= 0)
-    # particle 0 is the base configuration (the paper's optimum), so the result is never worse
-    first = dict(zip(hist["evaluations"]["names"], hist["evaluations"]["params"][0], strict=True))
-    assert first == PAPER_OPTIMUM
-    assert hist["best_cost"] <= hist["evaluations"]["costs"][0]
+    # particle 0 is the base (untuned ltv_mpc), particle 1 the paper's optimum: never worse than either
+    names, params = hist["evaluations"]["names"], hist["evaluations"]["params"]
+    base_mpc = load_config("ltv_mpc").axis("slew").get("mpc")
+    assert dict(zip(names, params[0], strict=True)) == {k: getattr(base_mpc, k) for k in PAPER_OPTIMUM}
+    assert dict(zip(names, params[1], strict=True)) == PAPER_OPTIMUM
+    assert hist["best_cost"] <= min(hist["evaluations"]["costs"][:2])
+    assert record["base"] == "ltv_mpc"
+    assert cfg.axis("slew").get("eso") == load_config("ltv_mpc").axis("slew").get("eso")
 
 
 def test_cli_resume_after_a_stop_gives_the_uninterrupted_result(tmp_path):

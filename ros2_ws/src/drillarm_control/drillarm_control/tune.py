@@ -45,8 +45,12 @@ from .objective import (
 from .pso import PSOOptions, atomic_write_text, make_backend, run_pso, save_convergence_plot
 
 #: --controller choice -> (base configuration, name of the tuned configuration).
-CONTROLLERS: dict[str, tuple[str, str]] = {"mpc": ("pltv_mpc", "pltv_mpc_tuned"), "pid": ("pid", "pid_tuned"),
+#: PLTV-MPC = the PSO-tuned LTV-MPC (paper): the base is the untuned ltv_mpc configuration.
+CONTROLLERS: dict[str, tuple[str, str]] = {"mpc": ("ltv_mpc", "pltv_mpc_tuned"), "pid": ("pid", "pid_tuned"),
                                            "adrc": ("adrc", "adrc_tuned")}
+
+#: The paper's optimum (SPEC 4.2), put into the initial swarm of every MPC tuning next to the base.
+PAPER_OPTIMUM: dict[str, Any] = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}
 
 _VALIDATION_KEYS = ("MEAE", "SDAE", "ITAE", "IAE", "max_abs_error", "final_abs_error", "rms_current_A",
                     "peak_current_A")
@@ -117,12 +121,19 @@ def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, op
         + ", ".join(f"{k}={v:.6g}" for k, v in info["norm_terms"].items()))
     initial = []
     if seed_base:
-        vals = current_values(base, axis, space.names)
-        try:
-            space.encode(vals)
-            initial.append(vals)
-        except ValueError as exc:
-            log(f"[{axis}] base values not used as particle 0: {exc}")
+        # particle 0: the base as it is; particle 1 (MPC): the paper's optimum. The result is
+        # then never worse than either on this objective.
+        candidates = [("base", current_values(base, axis, space.names))]
+        if base.kind == "eso_mpc":
+            candidates.append(("paper optimum", {**current_values(base, axis, space.names), **PAPER_OPTIMUM}))
+        for label, vals in candidates:
+            try:
+                space.encode(vals)
+            except ValueError as exc:
+                log(f"[{axis}] {label} values not put into the initial swarm: {exc}")
+                continue
+            if vals not in initial and len(initial) < options.swarm_size:
+                initial.append(vals)
     t0 = time.perf_counter()
     res = run_pso(objective, space, options, seed=seed, backend=backend,
                   checkpoint=out_dir / f"{name}_{axis}_checkpoint.json", resume=resume,
@@ -149,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "pid / adrc: gains by ITAE")
     ap.add_argument("--axis", nargs="+", choices=("slew", "pitch"), default=["slew", "pitch"])
     ap.add_argument("--base", default=None, help="configuration the values go into (name or YAML path); "
-                    "default: pltv_mpc / pid / adrc")
+                    "default: ltv_mpc / pid / adrc")
     ap.add_argument("--name", default=None,
                     help="name of the tuned configuration; default: pltv_mpc_tuned / pid_tuned / adrc_tuned")
     ap.add_argument("--norm-config", default=None,
@@ -170,7 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also tune the ESO bandwidth w0 (mpc only), 10..300 rad/s, log scale")
     ap.add_argument("--range", action="append", metavar="NAME=LO:HI",
                     help="override a search range (repeatable)")
-    ap.add_argument("--no-seed-base", action="store_true", help="do not put the base values in as particle 0")
+    ap.add_argument("--no-seed-base", action="store_true",
+                    help="do not put the base values (and, for mpc, the paper's optimum) into the "
+                         "initial swarm")
     ap.add_argument("--no-early-stop", action="store_true",
                     help="simulate every particle to the end (same result, slower)")
     ap.add_argument("--no-validate", action="store_true", help="skip the 40 s validation runs")
@@ -262,6 +275,29 @@ def _run(args, argv) -> int:
     atomic_write_text(out_dir / f"{name}.json", json.dumps(record, indent=1))
     print(f"wrote {out_dir / (name + '.json')}")
     return 0
+
+
+def retune_all(out_dir: str | Path, *, swarm: int = 100, iterations: int = 100, seed: int = 0,
+               workers: int | None = None, scheduler: str | None = None, ship: bool = True,
+               resume: bool = True) -> dict[str, Path]:
+    """Redo every tuning of the project (SPEC 4.3 MPC on both axes, SPEC 4.4 PID and ADRC by ITAE).
+
+    Writes each result under ``out_dir/<name>/`` and, with ``ship=True``, into the package's
+    config folder (pltv_mpc_tuned, pid_tuned, adrc_tuned), where the named configurations are
+    loaded from. Resumable (``resume=True`` continues interrupted runs). Returns name -> YAML path.
+    """
+    out_dir = Path(out_dir)
+    paths: dict[str, Path] = {}
+    for controller in ("pid", "adrc", "mpc"):
+        name = CONTROLLERS[controller][1]
+        argv = ["--controller", controller, "--axis", "slew", "pitch", "--swarm", str(swarm), "--iterations",
+                str(iterations), "--seed", str(seed), "--out", str(out_dir / name)]
+        argv += ["--scheduler", scheduler] if scheduler else (["--workers", str(workers)] if workers else [])
+        argv += (["--resume"] if resume else []) + (["--ship"] if ship else [])
+        if main(argv) != 0:
+            raise RuntimeError(f"tuning {name} failed (tune {' '.join(argv)})")
+        paths[name] = (CONFIG_DIR if ship else out_dir / name) / f"{name}.yaml"
+    return paths
 
 
 if __name__ == "__main__":

@@ -1,0 +1,89 @@
+#!/usr/bin/env python3
+"""Benchmark of PSO tuning (SPEC 4.3): closed-loop evaluations per second and the wall time
+of a paper-size run (swarm 100 x 100 iterations) for one axis.
+
+It runs the real tuner (objective.py on the step test, ProcessBackend with --workers) for a
+few iterations of a full-size swarm and *extrapolates* the 100-iteration wall time from
+them: t(100) ~= t_1 + 99 * mean(t_2 .. t_k). Iteration 1 evaluates every particle to the
+end; from iteration 2 on the early stop (personal-best bound) cuts runs short. Early
+iterations have the weakest bounds, so the extrapolation is an upper estimate.
+
+    python scripts/bench_tune.py --axis slew --workers 2 --iterations 3 [--swarm 100] [--json out.json]
+
+Goal (brief): a paper-size run of one axis within 30 minutes on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--axis", choices=("slew", "pitch"), default="slew")
+    ap.add_argument("--controller", default="pltv_mpc", help="base configuration (eso_mpc kind)")
+    ap.add_argument("--norm-config", default=None, help="default: ltv_mpc if shipped, else the base")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--swarm", type=int, default=100)
+    ap.add_argument("--iterations", type=int, default=3, help="measured iterations (>= 2)")
+    ap.add_argument("--target-iterations", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", default=None, help="write the figures to this file")
+    args = ap.parse_args(argv)
+    if args.iterations < 2:
+        ap.error("--iterations must be >= 2 (iteration 1 has no early stop)")
+    warnings.filterwarnings("ignore", category=PendingDeprecationWarning)
+
+    from drillarm_control.configs import list_configs
+    from drillarm_control.objective import make_objective, mpc_space
+    from drillarm_control.pso import ProcessBackend, PSOOptions, run_pso
+
+    norm = args.norm_config or ("ltv_mpc" if "ltv_mpc" in list_configs() else args.controller)
+    obj, info = make_objective(args.axis, args.controller, norm_config=norm)
+    space = mpc_space()
+
+    # single-evaluation time in this process (no pool), full run
+    t0 = time.perf_counter()
+    obj({"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0})
+    t_single = time.perf_counter() - t0
+
+    opts = PSOOptions(swarm_size=args.swarm, iterations=args.target_iterations)
+    t0 = time.perf_counter()
+    with ProcessBackend(workers=args.workers) as backend:
+        t_pool = time.perf_counter() - t0
+        res = run_pso(obj, space, opts, seed=args.seed, backend=backend, max_iterations=args.iterations,
+                      progress=True, desc=f"bench {args.axis}", problem=obj.describe())
+    walls = [h["wall_s"] for h in res.history]
+    n = args.swarm
+    full_rate = n / walls[0]
+    later = walls[1:]
+    later_rate = n * len(later) / sum(later)
+    extrapolated = walls[0] + (args.target_iterations - 1) * (sum(later) / len(later))
+    out = {
+        "axis": args.axis, "scenario": info["scenario"], "workers": args.workers, "swarm": n,
+        "cores": os.cpu_count(), "single_eval_s": t_single, "pool_start_s": t_pool,
+        "iteration_wall_s": walls, "evals_per_s_full": full_rate, "evals_per_s_early_stop": later_rate,
+        "target": f"{n} x {args.target_iterations}",
+        "extrapolated_wall_s": extrapolated, "measured_iterations": args.iterations,
+        "best_cost_after_measured": res.best_cost,
+    }
+    print(f"axis {args.axis} ({info['scenario']}), {args.workers} workers on {os.cpu_count()} cores")
+    print(f"single evaluation in-process: {t_single:.3f} s; pool start {t_pool:.2f} s")
+    print(f"iteration 1 (full runs):       {walls[0]:.1f} s -> {full_rate:.2f} evaluations/s")
+    print(f"iterations 2..{args.iterations} (early stop): {sum(later) / len(later):.1f} s each -> "
+          f"{later_rate:.2f} evaluations/s")
+    print(f"{n} x {args.target_iterations} run, EXTRAPOLATED from {args.iterations} measured iterations: "
+          f"{extrapolated:.0f} s = {extrapolated / 60:.1f} min (goal: 30 min)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
