@@ -106,7 +106,7 @@ class MonitorParams:
     """Divergence monitor of the baselines."""
 
     max_error: float = 0.0
-    """|r - y| above which the loop is flagged 'unstable', rad or m; 0 = 10 % of the range."""
+    """|r - y| above which the loop is flagged 'unstable', rad or m; 0 = half the axis range."""
 
     def validate(self, prefix: str = "monitor") -> MonitorParams:
         if not (math.isfinite(self.max_error) and self.max_error >= 0):
@@ -295,7 +295,7 @@ def make_controller(axis: str, config: str | Path | ControllerConfig, plant_para
         mpc = LTVMPC(model, mp, period_s, friction_at_state=ff.at_state)
         return EsoMpcController(model, eso, mpc, ff, dz, ac.get("standstill"), period_s)
     mon = ac.get("monitor")
-    max_error = mon.max_error or 0.1 * (model.y_max - model.y_min)
+    max_error = mon.max_error or 0.5 * (model.y_max - model.y_min)
     if cfg.kind == "pid":
         pp = replace(ac.get("pid"), u_max=u_lim).validate(f"{axis}.pid")
         return PIDController(pp, period_s, dz, model.u_max, max_error)

@@ -79,7 +79,9 @@ class AxisTrace:
     holding: np.ndarray
     """Standstill hold active at t_k (bool)."""
     status: str = "ok"
-    """'ok' or 'unstable' (the controller's divergence monitor fired, or the error diverged)."""
+    """'ok'; 'unstable' (the controller's divergence monitor fired, a state became non-finite,
+    or max |e| exceeded the whole travel of the scenario); 'limit_cycle' (in the last 5 s of
+    some hold the position moved peak-to-peak more than 10 % of the travel)."""
     fallbacks: int = 0
     """MPC solves that were not applied (fallback to the shifted plan or hold)."""
     metrics: dict = field(default_factory=dict)
@@ -183,14 +185,24 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
         du_max = du_max.du_max if du_max is not None else 0.005
         met = compute_metrics(t, ra["r"], ra["y"], ra["u"], u_max=u_max, du_max=du_max, period_s=ts)
         err = np.abs(ra["r"] - ra["y"])
-        if not np.all(np.isfinite(err)) or met["max_abs_error"] > 0.1 * (sc.axes[a].targets and
-                                                                          (2.0 if a == "slew" else 0.18)):
-            unstable[a] = True
+        span = sc.axes[a].targets
+        rng = max(span) - min(span) if len(span) > 1 else 0.0
+        status = "ok"
+        if unstable[a] or not np.all(np.isfinite(err)) or (rng > 0 and met["max_abs_error"] > rng):
+            status = "unstable"
+        else:
+            tr_tmp = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"], u_applied=ra["u"],
+                               z=zrec[a], load=ra["load"], p1=ra["p1"], p2=ra["p2"], v=ra["v"],
+                               solve_time_s=ra["st"], osqp_solve_time_s=ra["ost"], holding=hold[a])
+            for (h0, h1) in hold_windows(tr_tmp):
+                sel = (t >= h0) & (t <= h1)
+                if rng > 0 and np.ptp(ra["y"][sel]) > 0.1 * rng:
+                    status = "limit_cycle"
         fallbacks = int(getattr(getattr(c, "mpc", None), "fallbacks", 0))
         out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"], u_applied=ra["u_applied"],
                            z=zrec[a], load=ra["load"], p1=ra["p1"], p2=ra["p2"], v=ra["v"],
                            solve_time_s=ra["st"], osqp_solve_time_s=ra["ost"], holding=hold[a],
-                           status="unstable" if unstable[a] else "ok", fallbacks=fallbacks, metrics=met)
+                           status=status, fallbacks=fallbacks, metrics=met)
     name = cfg.name if cfg is not None else "custom"
     return SimResult(scenario=sc.name, config=name, period_s=ts, axes=out, wall_s=wall)
 

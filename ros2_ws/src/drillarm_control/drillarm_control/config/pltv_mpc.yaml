@@ -4,6 +4,8 @@
 # Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
 # weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
 # separate pitch Q was needed (PSO may still find one).
+# Friction sgn() regularisation eps (output units): 2e-2 rad/s slew (gear), 1e-2 m/s pitch: a
+# ramp over about the Stribeck velocity; the sharper default v_f/10 tracked slightly worse.
 # Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
 # deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
 # law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
@@ -18,13 +20,13 @@
     slew:
       mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
-      friction: {mode: reference, eps: 0.0, clip_fraction: 0.25}
+      friction: {mode: reference, eps: 2.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: false}
     pitch:
       mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
-      friction: {mode: reference, eps: 0.0, clip_fraction: 0.25}
+      friction: {mode: reference, eps: 1.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 1.5e-5, exit_window: 4.0e-5, velocity: 1.0e-3, settle_periods: 20,
                    stuck_tol: 1.0e-9, stuck_periods: 3, stuck_reset: true}

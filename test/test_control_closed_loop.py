@@ -1,0 +1,167 @@
+"""Closed-loop acceptance of the controller core on the real plant (drillarm_plant).
+
+Each 40 s scenario is simulated once per module (module-scoped fixtures) and shared.
+Assertions are behaviour: accuracy bounds of the brief, limits, standstill, ordering.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from drillarm_control.model import build_model
+from drillarm_control.simulate import (ReferenceTable, contract_reference, hold_windows, main,
+                                       simulate)
+from drillarm_plant.scenarios import load_scenario
+
+pytestmark = pytest.mark.timeout(900)
+
+U_MAX, DU_MAX = 0.020, 0.005
+
+
+@pytest.fixture(scope="module")
+def runs():
+    out = {}
+    for cfg in ("pltv_mpc", "pltv_mpc_nofric"):
+        for sc in ("paper_slew", "paper_pitch"):
+            out[(cfg, sc)] = simulate(sc, cfg)
+    return out
+
+
+@pytest.fixture(scope="module")
+def baselines():
+    # the baselines are cheap (no QP): full 40 s runs
+    return {(cfg, sc): simulate(sc, cfg)
+            for cfg in ("pid", "adrc") for sc in ("paper_slew", "paper_pitch")}
+
+
+def _axis(sc: str) -> str:
+    return "slew" if "slew" in sc else "pitch"
+
+
+@pytest.mark.parametrize("sc, bound", [("paper_slew", 1e-4), ("paper_pitch", 5e-5)])
+def test_pltv_mpc_accuracy_and_limits(runs, sc, bound):
+    tr = runs[("pltv_mpc", sc)].axes[_axis(sc)]
+    m = tr.metrics
+    assert tr.status == "ok"
+    assert m["MEAE"] <= bound
+    assert np.all(np.isfinite(tr.u))
+    assert np.max(np.abs(tr.u)) <= U_MAX * (1 + 1e-12)
+    assert np.max(np.abs(np.diff(tr.u))) <= DU_MAX * (1 + 1e-9)
+    assert m["u_violations"] == 0 and m["du_violations"] == 0
+    # the plant never had to clamp a command
+    assert np.array_equal(tr.u, tr.u_applied)
+
+
+def test_no_hunting_in_quiet_holds(runs):
+    """SPEC 4.2a: last 5 s of every hold without a time-varying load: p-p < 50 urad / 20 um."""
+    for sc, limit in (("paper_slew", 50e-6), ("paper_pitch", 20e-6)):
+        tr = runs[("pltv_mpc", sc)].axes[_axis(sc)]
+        windows = hold_windows(tr)
+        assert len(windows) == 2
+        for (t0, t1) in windows:
+            sel = (tr.t >= t0) & (tr.t <= t1)
+            sine_on = np.ptp(tr.load[sel]) > 0
+            pp = np.ptp(tr.y[sel])
+            if not sine_on or sc == "paper_slew":
+                assert pp < limit, f"{sc} hold [{t0}, {t1}] p-p {pp:.3g}"
+
+
+@pytest.mark.xfail(reason="pitch hold under the 500 N / 1 Hz sine load: the load exceeds the stiction "
+                          "margin and is unobservable while the piston sticks; slips of ~10 um ratchet "
+                          "(p-p ~9e-5 m); known open problem, see the report", strict=True)
+def test_pitch_hold_under_sine_load_below_20um(runs):
+    tr = runs[("pltv_mpc", "paper_pitch")].axes["pitch"]
+    t0, t1 = hold_windows(tr)[-1]
+    sel = (tr.t >= t0) & (tr.t <= t1)
+    assert np.ptp(tr.y[sel]) < 20e-6
+
+
+_MOVE_WITH_LOAD = """
+name: slew_load_move
+description: "slow slew move, load step while sliding (test case)"
+duration_s: 14.0
+axes:
+  slew:
+    initial: 0.2
+    moves:
+      - {t0: 1.0, t1: 13.0, to: 1.4}
+    load:
+      - {kind: step, t: 7.0, amplitude: 2000.0}
+"""
+
+
+def test_eso_disturbance_follows_a_load_step_while_moving(tmp_path):
+    """SPEC 4.1: z4 (x3' units) follows the true load mapped through the model.
+
+    T_w = 2000 N m on the gear shaft -> d = -(C_im/(n J_t V)) T_w / n in rad/s^3. The step is
+    applied while the axis slides: at standstill the paper scenario's step is carried by the
+    stuck friction (|D_m p_L - T_L| < T_s) and is unobservable from position by any observer.
+    Stated time: 0.1 s after the step z4 is within 5 %, after 0.3 s within 1 % of the mapped load.
+    """
+    path = tmp_path / "slew_load_move.yaml"
+    path.write_text(_MOVE_WITH_LOAD)
+    tr = simulate(str(path), "pltv_mpc", duration_s=9.0).axes["slew"]
+    d = build_model("slew").load_to_disturbance(tr.load[-1]) - build_model("slew").load_to_disturbance(0.0)
+    assert d < 0
+    before = (tr.t > 5.5) & (tr.t < 6.9)
+    assert abs(tr.z[before, 3].mean()) < 0.05 * abs(d)
+    after = (tr.t >= 7.1) & (tr.t < 9.0)
+    assert np.all(np.abs(tr.z[after, 3] - d) < 0.05 * abs(d))
+    settled = (tr.t >= 7.3) & (tr.t < 9.0)
+    assert np.all(np.abs(tr.z[settled, 3] - d) < 0.01 * abs(d))
+
+
+def test_friction_compensation_not_worse_than_without(runs):
+    """Reported ratios MEAE(on)/MEAE(off); on this plant the gain is small (see report)."""
+    ratios = {}
+    for sc in ("paper_slew", "paper_pitch"):
+        on = runs[("pltv_mpc", sc)].axes[_axis(sc)].metrics["MEAE"]
+        off = runs[("pltv_mpc_nofric", sc)].axes[_axis(sc)].metrics["MEAE"]
+        ratios[sc] = on / off
+    print("MEAE ratio friction on/off:", ratios)
+    assert ratios["paper_pitch"] < 1.0
+    assert ratios["paper_slew"] < 1.01
+
+
+@pytest.mark.parametrize("cfg", ["pid", "adrc"])
+@pytest.mark.parametrize("sc", ["paper_slew", "paper_pitch"])
+def test_baselines_run_with_paper_gains_and_report_status(baselines, cfg, sc):
+    tr = baselines[(cfg, sc)].axes[_axis(sc)]
+    assert tr.status in ("ok", "limit_cycle", "unstable")
+    assert np.all(np.isfinite(tr.u)) and np.max(np.abs(tr.u)) <= U_MAX * (1 + 1e-12)
+    # far behind the MPC whatever their status (SPEC 7 ordering)
+    assert tr.metrics["MEAE"] > 10 * 1e-4 * (1.0 if sc == "paper_slew" else 0.5)
+
+
+def test_paper_adrc_is_flagged_not_crashed(baselines):
+    statuses = {sc: baselines[("adrc", sc)].axes[_axis(sc)].status for sc in ("paper_slew", "paper_pitch")}
+    assert "ok" not in statuses.values(), statuses   # Routh-unstable gain set (k3 k2 < k1)
+
+
+def test_offline_loop_is_deterministic():
+    a = simulate("step_pitch", "pltv_mpc", duration_s=0.6)
+    b = simulate("step_pitch", "pltv_mpc", duration_s=0.6)
+    ta, tb = a.axes["pitch"], b.axes["pitch"]
+    assert np.array_equal(ta.u, tb.u) and np.array_equal(ta.y, tb.y) and np.array_equal(ta.z, tb.z)
+
+
+def test_contract_reference_evaluation_gives_the_same_loop():
+    a = simulate("step_slew", "pltv_mpc", duration_s=0.5)
+    b = simulate("step_slew", "pltv_mpc", duration_s=0.5, contract_reference_eval=True)
+    assert np.array_equal(a.axes["slew"].u, b.axes["slew"].u)
+
+
+@pytest.mark.parametrize("name", ["paper_slew", "paper_pitch"])
+def test_reference_table_equals_per_step_contract(name):
+    sc = load_scenario(name)
+    axis = _axis(name)
+    n, preview, period_ns = 40000, 10, 1_000_000
+    tab = ReferenceTable(sc.axes[axis], period_ns, n, preview)
+    for k in range(0, n, 7):
+        assert np.array_equal(tab.at(k), contract_reference(sc.axes[axis], k, period_ns, preview))
+
+
+def test_cli_prints_metrics(capsys):
+    assert main(["--scenario", "step_slew", "--controller", "pltv_mpc", "--duration", "0.3"]) == 0
+    out = capsys.readouterr().out
+    assert "MEAE" in out and "slew" in out
+    assert main(["--scenario", "step_slew", "--controller", "no_such_config"]) == 2
