@@ -8,8 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from drillarm_control.model import build_model
-from drillarm_control.simulate import (ReferenceTable, contract_reference, hold_windows, main,
-                                       simulate)
+from drillarm_control.simulate import ReferenceTable, contract_reference, hold_windows, main, simulate
 from drillarm_plant.scenarios import load_scenario
 
 pytestmark = pytest.mark.timeout(900)

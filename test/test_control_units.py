@@ -12,8 +12,14 @@ import pytest
 import scipy.linalg
 from drillarm_control import kernels as K
 from drillarm_control.adrc import ADRCParams, fhan
-from drillarm_control.configs import (config_from_parameters, flatten_axis, list_configs, load_config,
-                                      make_controller, parse_config)
+from drillarm_control.configs import (
+    config_from_parameters,
+    flatten_axis,
+    list_configs,
+    load_config,
+    make_controller,
+    parse_config,
+)
 from drillarm_control.deadzone import DeadZoneCompensator
 from drillarm_control.eso import IntegratorESO, ModelESO
 from drillarm_control.ltv_mpc import LTVMPC, MPCParams

@@ -222,7 +222,8 @@ def parse_config(data: Any, source: str = "<config>") -> ControllerConfig:
         axes[axis] = AxisConfig(axis=axis, kind=kind, sections=secs)
     if not axes:
         raise ValueError(f"{source}: no axis section (slew / pitch)")
-    return ControllerConfig(name=str(name), kind=kind, axes=axes, description=str(data.get("description", "")))
+    return ControllerConfig(name=str(name), kind=kind, axes=axes,
+                            description=str(data.get("description", "")))
 
 
 def list_configs() -> list[str]:

@@ -227,9 +227,11 @@ class EsoMpcController:
         self.diagnostics = {
             "status": status, "solve_time_s": time.perf_counter() - t0,
             "osqp_solve_time_s": info.get("osqp_solve_time_s", 0.0), "qp_status": info.get("qp_status"),
+            "osqp_run_time_s": info.get("osqp_run_time_s", 0.0),
             "fallbacks": self.mpc.fallbacks, "iterations": info.get("iterations", 0),
             "z": z.tolist(), "rejected_inputs": self.dropouts, "holding": holding,
-            "u_effective_A": self.u, "stuck": stuck, "friction_ff": float(self._w[0]), "hold_entries": self.supervisor.entries,
+            "u_effective_A": self.u, "stuck": stuck, "friction_ff": float(self._w[0]),
+            "hold_entries": self.supervisor.entries,
         }
         return i
 

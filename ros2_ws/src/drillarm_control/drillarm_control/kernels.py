@@ -176,7 +176,7 @@ def model_b(pv, y, p1, p2, u):
 
 @njit(cache=True)
 def model_xi(pv, y, p1, p2):
-    """Known pressure-dependent term (x3' units): pitch leakage -beta C_ic (A1/V1 + A2/V2)(p1-p2)/m_c; slew 0."""
+    """Known pressure term of x3': pitch leakage -beta C_ic (A1/V1 + A2/V2)(p1 - p2)/m_c; slew 0."""
     if pv[KIND] == 0.0:
         return 0.0
     v1, v2 = _pitch_volumes(pv, y)

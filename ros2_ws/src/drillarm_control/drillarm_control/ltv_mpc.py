@@ -116,7 +116,8 @@ def _patterns(np_: int, nc: int):
         p_ptr.append(len(p_rows))
     p_rows.append(nc)
     p_ptr.append(len(p_rows))
-    # A rows: [0, nc) du bounds; [nc, 2nc) u bounds; [2nc, 2nc+np) y upper; [2nc+np, 2nc+2np) y lower; last eps>=0
+    # A rows: [0, nc) du bounds; [nc, 2nc) u bounds; [2nc, 2nc+np) y upper;
+    # [2nc+np, 2nc+2np) y lower; last eps >= 0
     a_rows, a_ptr = [], [0]
     for j in range(nc):
         a_rows.append(j)
@@ -137,7 +138,7 @@ def _patterns(np_: int, nc: int):
 def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho, u_lim_ma, du_lim_ma,
              y_min, y_max, fric_state, ts, nsub, p_rows, p_ptr, a_rows, a_ptr,
              px, qv, ax, lv, uv, yfree, srsp):
-    """Fill the OSQP vectors (Px, q, Ax, l, u) of one period; returns (Ad, Bd, d_e).
+    """Fill the OSQP vectors (Px, q, Ax, l, u) of one period; returns False if any is non-finite.
 
     Units: u_prev in A; decision variables du in mA and the slack in mrad/mm.
     """
@@ -202,7 +203,7 @@ def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho
     for j in range(nc):
         ax[k] = 1.0                  # du bound
         k += 1
-        for m in range(j, nc):       # u bounds
+        for _m in range(j, nc):      # u bounds
             ax[k] = 1.0
             k += 1
         for i in range(j, np_):      # y upper
@@ -211,10 +212,10 @@ def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho
         for i in range(j, np_):      # y lower
             ax[k] = srsp[i - j]
             k += 1
-    for i in range(np_):
+    for _i in range(np_):
         ax[k] = -_SLACK_SCALE
         k += 1
-    for i in range(np_):
+    for _i in range(np_):
         ax[k] = _SLACK_SCALE
         k += 1
     ax[k] = 1.0
@@ -230,7 +231,12 @@ def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho
         uv[2 * nc + np_ + i] = _INF
     lv[2 * nc + 2 * np_] = 0.0
     uv[2 * nc + 2 * np_] = _INF
-    return ad, bd, de
+    ok = True
+    for arr in (px, qv, ax, lv, uv):
+        for v in arr:
+            if not (v == v) or v == np.inf or v == -np.inf:
+                ok = False
+    return ok
 
 
 class LTVMPC:
@@ -287,16 +293,16 @@ class LTVMPC:
         """
         pr = self.params
         p_rows, p_ptr, a_rows, a_ptr = self._pat
-        build_qp(self.model.pv, x0, float(z4), float(u_prev), float(p1), float(p2), w_seq, ref, pr.Np, pr.Nc,
+        ok_inputs = build_qp(self.model.pv, x0, float(z4), float(u_prev), float(p1), float(p2), w_seq, ref,
+                             pr.Np, pr.Nc,
                  float(pr.Q), float(pr.R), float(pr.S), float(pr.rho), pr.u_max * 1e3, pr.du_max * 1e3,
                  pr.y_min, pr.y_max, self.friction_at_state, self.ts, pr.nsub, p_rows, p_ptr, a_rows,
                  a_ptr, self._px, self._q, self._ax, self._l, self._u, self._yfree, self._srsp)
         t0 = time.perf_counter()
-        ok_inputs = (np.all(np.isfinite(self._px)) and np.all(np.isfinite(self._q))
-                     and np.all(np.isfinite(self._ax)) and np.all(np.isfinite(self._u[self.params.Nc:])))
         status = "invalid_qp"
         x = None
         osqp_time = 0.0
+        osqp_run = 0.0
         iters = 0
         if ok_inputs:
             if self._solver is None:
@@ -309,6 +315,7 @@ class LTVMPC:
             res = self._solver.solve(raise_error=False)
             status = res.info.status
             osqp_time = res.info.solve_time
+            osqp_run = res.info.run_time
             iters = res.info.iter
             if res.info.status_val == 1 and np.all(np.isfinite(res.x)):
                 x = res.x
@@ -335,6 +342,7 @@ class LTVMPC:
         u_new = min(max(u_prev + du, -pr.u_max), pr.u_max)
         self.last_info = {
             "qp_status": status, "fallback": fallback, "osqp_solve_time_s": osqp_time,
+            "osqp_run_time_s": osqp_run,
             "osqp_wall_s": time.perf_counter() - t0, "iterations": iters,
             "predicted_y1": float(self._yfree[0] + self._srsp[0] * du * 1e3),
         }

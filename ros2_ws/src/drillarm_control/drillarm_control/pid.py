@@ -73,7 +73,8 @@ class PIDController:
         self.u = 0.0
         self.rejected = 0
         self.monitor.reset()
-        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": [], "rejected_inputs": 0}
+        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": [],
+                            "rejected_inputs": 0}
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()

@@ -199,7 +199,8 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
                 if rng > 0 and np.ptp(ra["y"][sel]) > 0.1 * rng:
                     status = "limit_cycle"
         fallbacks = int(getattr(getattr(c, "mpc", None), "fallbacks", 0))
-        out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"], u_applied=ra["u_applied"],
+        out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"],
+                           u_applied=ra["u_applied"],
                            z=zrec[a], load=ra["load"], p1=ra["p1"], p2=ra["p2"], v=ra["v"],
                            solve_time_s=ra["st"], osqp_solve_time_s=ra["ost"], holding=hold[a],
                            status=status, fallbacks=fallbacks, metrics=met)
@@ -235,10 +236,10 @@ def format_metrics(res: SimResult) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for a, tr in res.axes.items():
         m = tr.metrics
-        lines.append(f"| {a} | {tr.status} | {m['MEAE']:.4e} | {m['SDAE']:.4e} | {m['ITAE']:.4e} | {m['IAE']:.4e} "
-                     f"| {m['max_abs_error']:.4e} | {m['final_abs_error']:.3e} | {m['rms_current_A'] * 1e3:.3f} "
-                     f"| {m['peak_current_A'] * 1e3:.3f} | {m.get('u_violations', 0)} | {m.get('du_violations', 0)} "
-                     f"| {tr.fallbacks} |")
+        lines.append(f"| {a} | {tr.status} | {m['MEAE']:.4e} | {m['SDAE']:.4e} | {m['ITAE']:.4e} "
+                     f"| {m['IAE']:.4e} | {m['max_abs_error']:.4e} | {m['final_abs_error']:.3e} "
+                     f"| {m['rms_current_A'] * 1e3:.3f} | {m['peak_current_A'] * 1e3:.3f} "
+                     f"| {m.get('u_violations', 0)} | {m.get('du_violations', 0)} | {tr.fallbacks} |")
         for (t0, t1) in hold_windows(tr):
             sel = (tr.t >= t0) & (tr.t <= t1)
             pp = np.ptp(tr.y[sel])
@@ -247,7 +248,7 @@ def format_metrics(res: SimResult) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description="Offline closed-loop simulation (plant + controller + scenario).")
+    ap = argparse.ArgumentParser(description="Offline closed loop (plant + controller + scenario).")
     ap.add_argument("--scenario", default="paper_slew")
     ap.add_argument("--controller", default="pltv_mpc", help="configuration name or YAML path")
     ap.add_argument("--period", type=float, default=0.001, help="control period, s")
