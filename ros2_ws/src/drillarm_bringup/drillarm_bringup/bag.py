@@ -403,6 +403,24 @@ def mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
         return out
 
 
+def read_schemas(path: Path) -> dict[str, tuple[str, str]]:
+    """Schemas of one MCAP file (finished or not): type name -> (encoding, definition text)."""
+    out: dict[str, tuple[str, str]] = {}
+    with open(path, "rb") as f:
+        if is_finished(path):
+            summary = make_reader(f).get_summary()
+            if summary is not None and summary.schemas:
+                return {s.name: (s.encoding, s.data.decode()) for s in summary.schemas.values()}
+            f.seek(0)
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if type(rec).__name__ == "Schema":
+                    out[rec.name] = (rec.encoding, rec.data.decode())
+        except Exception:  # noqa: BLE001 - truncated tail
+            pass
+    return out
+
+
 def iter_raw(bag_dir: Path, topics: Sequence[str] | None = None) -> Iterator[RawMessage]:
     """Every message of the bag. Finished files: in log-time order through the summary index;
     a file without summary (killed writer) is streamed in file order up to its last complete
