@@ -8,9 +8,6 @@ DDS: a publisher node here -> a real recorder_node process -> analysis.
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
 import time
 from pathlib import Path
 
@@ -249,33 +246,27 @@ def test_unfinished_bag_is_read_to_its_last_chunk(tmp_path):
 
 
 # --- the whole chain over DDS ----------------------------------------------------------------
-DOMAIN_ID = 25
-
-
-def test_recorded_run_scores_like_its_signals(tmp_path):
+def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
     import rclpy
-    from drillarm_bringup.graph import executable, ros_args
+    import rosgraph
     from drillarm_msgs_py import conversions as cv
 
     n = 400
-    env = dict(os.environ, ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     params = {"out_dir": str(tmp_path), "name": "e2e", "axes": ["slew"], "scenario": "synthetic_e2e",
               "controller": "ctlE", "mode": "lockstep"}
-    log = open(tmp_path / "rec.log", "w")  # noqa: SIM115
-    rec = subprocess.Popen([str(executable("drillarm_bringup", "recorder_node")),
-                            *ros_args(params, node_name="recorder_e2e")], env=env, stdout=log,
-                           stderr=subprocess.STDOUT)
+    rec = rosgraph.NodeProcess("drillarm_bringup", "recorder_node", ros_domain, params=params,
+                               log_path=tmp_path / "rec.log", node_name="recorder_e2e")
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    rclpy.init(context=ctx, domain_id=ros_domain)
     node = rclpy.create_node("analysis_e2e_pub", context=ctx)
     try:
         pubs = {tp: node.create_publisher(types.MESSAGE_TYPES[types.kind_of(tp)], tp,
                                           qos.for_kind(types.kind_of(tp)))
                 for tp in topics.all_topics(("slew",))}
-        deadline = time.monotonic() + 20
+        deadline = time.monotonic() + 30
         while not all(any(i.node_name == "recorder_e2e" for i in node.get_subscriptions_info_by_topic(tp))
                       for tp in pubs):
-            assert time.monotonic() < deadline, (tmp_path / "rec.log").read_text()
+            assert time.monotonic() < deadline, rec.output()
             time.sleep(0.05)
         time.sleep(0.5)
         for j in range(n):
@@ -284,18 +275,16 @@ def test_recorded_run_scores_like_its_signals(tmp_path):
             pubs[topics.ground_truth("slew")].publish(cv.ground_truth_msg(ns, {
                 "position": SLEW["y"][j], "velocity": 0.0, "applied_current": SLEW["u"][j],
                 "external_load": 0.0, "p1": 3e6, "p2": 2e6}))
+            pubs[topics.sensor("slew")].publish(cv.sensor_msg("slew", ns, SLEW["y"][j]))
             pubs[topics.reference("slew")].publish(cv.reference_msg("slew", ns, SLEW["r"][j], 0.1))
             pubs[topics.valve_current("slew")].publish(cv.valve_current_msg("slew", ns, SLEW["u"][j]))
-            pubs[topics.sensor("slew")].publish(cv.sensor_msg("slew", ns, SLEW["y"][j]))
             time.sleep(0.002)
         time.sleep(1.0)
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)
-        rec.send_signal(signal.SIGINT)
-        rc = rec.wait(30)
-        log.close()
-    assert rc == 0, (tmp_path / "rec.log").read_text()
+        rc = rec.stop()  # SIGINT
+    assert rc == 0, rec.output()
     s = analyze([tmp_path / "e2e"], tmp_path / "out", plots=False)[0]
     assert (s["scenario"], s["controller"], s["mode"]) == ("synthetic_e2e", "ctlE", "lockstep")
     m = s["axes"]["slew"]
@@ -303,4 +292,4 @@ def test_recorded_run_scores_like_its_signals(tmp_path):
     assert m["ITAE"] == pytest.approx(E0 * TS**2 * n * (n - 1) / 2, rel=1e-9)
     assert m["peak_current_A"] == pytest.approx(0.01, rel=1e-12)
     assert s["details"]["slew"]["samples_scored"] == n
-    assert "turnaround_median_s" in s["latency"]["slew"]
+    assert s["latency"]["slew"]["n"] == n  # every command matched to its sensor sample

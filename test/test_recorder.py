@@ -2,23 +2,19 @@
 
 The bags are read back with both independent readers: rosbags' rosbag2 Reader (with types
 parsed from the bag's own ros2msg schemas) and mcap's reader with mcap_ros2's decoder.
-
-Node subprocess helper: test/rosgraph.py did not exist when this was written, so a minimal
-local one is below (``RecorderProcess``); it finds the executable exactly as ``ros2 run`` does.
+Nodes are started with test/rosgraph.py (``ros2 run`` semantics, leased ROS_DOMAIN_ID).
 """
 from __future__ import annotations
 
-import os
 import signal
-import subprocess
 import time
 from pathlib import Path
 
 import pytest
 import rclpy
+import rosgraph
 import yaml
 from drillarm_bringup.bag import is_finished, message_definition, read_metadata, share_dir
-from drillarm_bringup.graph import executable, ros_args
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics, types
 from mcap.reader import NonSeekingReader, make_reader
@@ -27,64 +23,53 @@ from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-DOMAIN_ID = 23
 AXES = ("slew", "pitch")
 PERIOD_NS = 1_000_000
 PERIODIC = [t for t in topics.all_topics(AXES) if t != topics.DIAGNOSTICS]
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update(ROS_DOMAIN_ID=str(DOMAIN_ID), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
-    return env
-
-
 class RecorderProcess:
-    """recorder_node as a subprocess, its output in a log file."""
+    """recorder_node as a subprocess (rosgraph.NodeProcess), its output in a log file."""
 
-    def __init__(self, tmp: Path, name: str, **params: object) -> None:
-        self.log_path = tmp / f"{name}.log"
+    def __init__(self, tmp: Path, domain_id: int, name: str, **params: object) -> None:
         self.out_dir = tmp / "bags"
         self.bag_dir = self.out_dir / name
         p = {"out_dir": str(self.out_dir), "name": name, "axes": list(AXES), "scenario": "test_scn",
              "controller": "test_ctl", "mode": "lockstep", **params}
         # a node name per run: a killed recorder stays in the DDS graph until its lease ends
         self.node_name = f"recorder_{name}"
-        cmd = [str(executable("drillarm_bringup", "recorder_node")), *ros_args(p, node_name=self.node_name)]
-        self._log = open(self.log_path, "w")  # noqa: SIM115
-        self.proc = subprocess.Popen(cmd, env=_env(), stdout=self._log, stderr=subprocess.STDOUT)
+        self.node = rosgraph.NodeProcess("drillarm_bringup", "recorder_node", domain_id, params=p,
+                                         log_path=tmp / f"{name}.log", node_name=self.node_name)
+        self.proc = self.node.proc
 
     def log(self) -> str:
-        return self.log_path.read_text(errors="replace")
+        return self.node.output()
 
-    def wait_log(self, text: str, timeout: float = 20.0) -> None:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if text in self.log():
-                return
-            if self.proc.poll() is not None:
-                raise AssertionError(f"recorder exited ({self.proc.returncode}):\n{self.log()}")
-            time.sleep(0.05)
-        raise AssertionError(f"no {text!r} in recorder log after {timeout} s:\n{self.log()}")
+    def wait_log(self, text: str, timeout: float = 30.0) -> None:
+        if self.node.wait_for_output(text, timeout) is None:
+            rc = self.node.returncode
+            raise AssertionError(f"no {text!r} in the recorder log (exit {rc}):\n{self.log()}")
 
     def stop(self, sig: int, timeout: float = 30.0) -> int:
         self.proc.send_signal(sig)
-        try:
-            rc = self.proc.wait(timeout)
-        finally:
-            if self.proc.poll() is None:
-                self.proc.kill()
-                self.proc.wait(5)
-            self._log.close()
+        rc = self.node.wait(timeout)
+        if rc is None:
+            self.node.kill()
+            raise AssertionError(f"recorder did not exit after signal {sig}:\n{self.log()}")
         return rc
 
 
 @pytest.fixture(scope="module")
-def graph():
+def domain():
+    with rosgraph.lease_domain() as lease:
+        yield lease.domain_id
+
+
+@pytest.fixture(scope="module")
+def pubgraph(domain):
     """A test node with a publisher on every recorded topic (contract QoS)."""
     ctx = rclpy.Context()
-    rclpy.init(context=ctx, domain_id=DOMAIN_ID)
+    rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("recorder_test_pub", context=ctx)
     pubs = {t: node.create_publisher(types.MESSAGE_TYPES[types.kind_of(t)], t, qos.for_kind(types.kind_of(t)))
             for t in topics.all_topics(AXES)}
@@ -176,9 +161,9 @@ def test_definitions_have_rosbag2_layout():
             "builtin_interfaces/msg/Time"} <= set(parsed)
 
 
-def test_record_sigint_both_readers(graph, tmp_path):
-    node, pubs = graph
-    rec = RecorderProcess(tmp_path, "run_a")
+def test_record_sigint_both_readers(pubgraph, domain, tmp_path):
+    node, pubs = pubgraph
+    rec = RecorderProcess(tmp_path, domain, "run_a")
     rec.wait_log("recording")
     wait_matched(node, rec)
     t_start = time.time_ns()
@@ -250,9 +235,9 @@ def test_record_sigint_both_readers(graph, tmp_path):
             assert t_start <= msg.log_time <= t_end
 
 
-def test_sigterm_finalises(graph, tmp_path):
-    node, pubs = graph
-    rec = RecorderProcess(tmp_path, "run_term")
+def test_sigterm_finalises(pubgraph, domain, tmp_path):
+    node, pubs = pubgraph
+    rec = RecorderProcess(tmp_path, domain, "run_term")
     rec.wait_log("recording")
     wait_matched(node, rec)
     sent = publish_run(pubs, range(50))
@@ -263,9 +248,9 @@ def test_sigterm_finalises(graph, tmp_path):
     assert counts[topics.sensor("slew")] == sent[topics.sensor("slew")] == 50
 
 
-def test_sigkill_keeps_complete_chunks(graph, tmp_path):
-    node, pubs = graph
-    rec = RecorderProcess(tmp_path, "run_kill", chunk_size_kib=16, flush_period_s=0.3)
+def test_sigkill_keeps_complete_chunks(pubgraph, domain, tmp_path):
+    node, pubs = pubgraph
+    rec = RecorderProcess(tmp_path, domain, "run_kill", chunk_size_kib=16, flush_period_s=0.3)
     rec.wait_log("recording")
     wait_matched(node, rec)
     n1 = 200
@@ -295,22 +280,21 @@ def test_sigkill_keeps_complete_chunks(graph, tmp_path):
     assert stamps[:n1] == [k * PERIOD_NS for k in range(n1)]
 
 
-def test_existing_bag_is_never_overwritten(tmp_path):
+def test_existing_bag_is_never_overwritten(domain, tmp_path):
     bag = tmp_path / "bags" / "taken"
     bag.mkdir(parents=True)
     (bag / "keep.txt").write_text("precious")
-    rec = RecorderProcess(tmp_path, "taken")
-    rc = rec.proc.wait(30)
-    rec._log.close()
+    rec = RecorderProcess(tmp_path, domain, "taken")
+    rc = rec.node.wait(30)
     assert rc == 2
     assert "exists already" in rec.log() and "refusing to overwrite" in rec.log()
     assert sorted(p.name for p in bag.iterdir()) == ["keep.txt"]
     assert (bag / "keep.txt").read_text() == "precious"
 
 
-def test_gaps_and_late_messages_are_counted(graph, tmp_path):
-    node, pubs = graph
-    rec = RecorderProcess(tmp_path, "run_gaps", diagnostics_period_s=0.2)
+def test_gaps_and_late_messages_are_counted(pubgraph, domain, tmp_path):
+    node, pubs = pubgraph
+    rec = RecorderProcess(tmp_path, domain, "run_gaps", diagnostics_period_s=0.2)
     rec.wait_log("recording")
     wait_matched(node, rec)
     skip = {10, 11, 50}
@@ -336,9 +320,9 @@ def test_gaps_and_late_messages_are_counted(graph, tmp_path):
     assert vals["gaps"] == "3" and vals["late"] == "1" and vals[f"gaps {sensor}"] == "3"
 
 
-def test_subscriptions_use_the_contract_qos(graph, tmp_path):
-    node, _ = graph
-    rec = RecorderProcess(tmp_path, "run_qos")
+def test_subscriptions_use_the_contract_qos(pubgraph, domain, tmp_path):
+    node, _ = pubgraph
+    rec = RecorderProcess(tmp_path, domain, "run_qos")
     rec.wait_log("recording")
     try:
         deadline = time.monotonic() + 20
