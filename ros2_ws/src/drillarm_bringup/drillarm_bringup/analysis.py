@@ -242,7 +242,7 @@ def load_run(bag_dir: Path | str) -> RunData:
     series: dict[tuple[str, str], _Series] = {}
     counts: dict[str, int] = {}
     diag: list[Any] = []
-    for m in baglib.iter_raw(bag_dir):
+    for m in baglib.iter_raw(bag_dir, log_time_order=False):  # file order: every series is sorted by stamp
         counts[m.topic] = counts.get(m.topic, 0) + 1
         try:
             kind = types.kind_of(m.topic)

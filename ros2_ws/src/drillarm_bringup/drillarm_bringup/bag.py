@@ -421,16 +421,18 @@ def read_schemas(path: Path) -> dict[str, tuple[str, str]]:
     return out
 
 
-def iter_raw(bag_dir: Path, topics: Sequence[str] | None = None) -> Iterator[RawMessage]:
-    """Every message of the bag. Finished files: in log-time order through the summary index;
-    a file without summary (killed writer) is streamed in file order up to its last complete
-    record (see iter_raw_unfinished)."""
+def iter_raw(bag_dir: Path, topics: Sequence[str] | None = None,
+             log_time_order: bool = True) -> Iterator[RawMessage]:
+    """Every message of the bag. Finished files: through the summary index, in log-time order
+    (or, cheaper, in file order with ``log_time_order=False``); a file without summary (killed
+    writer) is streamed in file order up to its last complete record (iter_raw_unfinished)."""
     for path in mcap_files(bag_dir):
         if not is_finished(path):
             yield from iter_raw_unfinished(path, topics)
             continue
         with open(path, "rb") as f:
-            for schema, channel, msg in make_reader(f).iter_messages(topics=topics):
+            for schema, channel, msg in make_reader(f).iter_messages(topics=topics,
+                                                                      log_time_order=log_time_order):
                 yield RawMessage(channel.topic, schema.name if schema else "", msg.log_time,
                                  msg.publish_time, msg.data)
 
