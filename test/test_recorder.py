@@ -14,7 +14,14 @@ import pytest
 import rclpy
 import rosgraph
 import yaml
-from drillarm_bringup.bag import is_finished, message_definition, read_metadata, share_dir
+from drillarm_bringup.bag import (
+    BagWriter,
+    is_finished,
+    iter_raw_unfinished,
+    message_definition,
+    read_metadata,
+    share_dir,
+)
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics, types
 from mcap.reader import NonSeekingReader, make_reader
@@ -159,6 +166,27 @@ def test_definitions_have_rosbag2_layout():
     parsed = get_types_from_msg(diag, "diagnostic_msgs/msg/DiagnosticArray")
     assert {"diagnostic_msgs/msg/KeyValue", "std_msgs/msg/Header",
             "builtin_interfaces/msg/Time"} <= set(parsed)
+
+
+def test_truncated_file_reads_a_prefix(tmp_path):
+    """A killed writer's file cut anywhere: the readable part is a prefix of what was written."""
+    w = BagWriter(tmp_path / "b", chunk_size=2048)
+    cid = w.add_topic("/clock", "rosgraph_msgs/msg/Clock", [qos.CLOCK])
+    for k in range(400):
+        w.write(cid, 10**9 + k, k, k.to_bytes(4, "little") + b"\x00" * 8)
+    w.close()
+    full = (tmp_path / "b" / "b_0.mcap").read_bytes()
+    written = [m.data for m in iter_raw_unfinished(tmp_path / "b" / "b_0.mcap")]
+    assert len(written) == 400
+    counts = []
+    for cut in range(0, len(full), 97):
+        path = tmp_path / f"cut_{cut}.mcap"
+        path.write_bytes(full[:cut])
+        got = [m.data for m in iter_raw_unfinished(path)] if cut >= 8 else []
+        assert got == written[:len(got)]
+        counts.append(len(got))
+    assert counts == sorted(counts)  # more file, never fewer messages
+    assert counts[0] == 0 and counts[-1] == 400 and any(0 < c < 400 for c in counts)
 
 
 def test_record_sigint_both_readers(pubgraph, domain, tmp_path):

@@ -27,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import struct
 import sys
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -35,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
@@ -376,6 +378,8 @@ def read_metadata(bag_dir: Path) -> dict[str, Any]:
 
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+TRUNCATED = (EndOfFile, struct.error)
+"""What mcap's StreamReader raises at a record cut off by a killed writer."""
 
 
 def is_finished(path: Path) -> bool:
@@ -398,7 +402,7 @@ def mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
             for rec in StreamReader(f, skip_magic=False).records:
                 if type(rec).__name__ == "Metadata":
                     out[rec.name] = dict(rec.metadata)
-        except Exception:  # noqa: BLE001 - truncated tail of a killed writer's file
+        except TRUNCATED:  # the tail of a killed writer's file
             pass
         return out
 
@@ -416,7 +420,7 @@ def read_schemas(path: Path) -> dict[str, tuple[str, str]]:
             for rec in StreamReader(f, skip_magic=False).records:
                 if type(rec).__name__ == "Schema":
                     out[rec.name] = (rec.encoding, rec.data.decode())
-        except Exception:  # noqa: BLE001 - truncated tail
+        except TRUNCATED:  # the tail of a killed writer's file
             pass
     return out
 
@@ -456,5 +460,5 @@ def iter_raw_unfinished(path: Path, topics: Sequence[str] | None = None) -> Iter
                     topic, tname = channels[rec.channel_id]
                     if want is None or topic in want:
                         yield RawMessage(topic, tname, rec.log_time, rec.publish_time, rec.data)
-        except Exception:  # noqa: BLE001 - a truncated last record ends the readable part
+        except TRUNCATED:  # a truncated last record ends the readable part
             return
