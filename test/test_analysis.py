@@ -211,6 +211,18 @@ def test_single_bag_scores_is_an_object_and_cli(bags, tmp_path):
     assert main([str(tmp_path / "nope"), "--out", str(tmp_path / "o2")]) == 2
 
 
+def test_axes_left_out_follow_the_scenario_file(tmp_path):
+    # a bag naming a known scenario: paper_slew moves slew only; a slew whose recorded
+    # reference is (wrongly) constant is still scored, pitch is left out
+    flat = dict(SLEW, r=np.full(N, 0.5))
+    write_bag(tmp_path / "ps", {"slew": flat, "pitch": PITCH}, scenario="paper_slew", controller="c",
+              mode="lockstep")
+    s = analyze([tmp_path / "ps"], tmp_path / "o", plots=False)[0]
+    assert set(s["axes"]) == {"slew"}
+    assert s["left_out"]["pitch"] == "scenario paper_slew does not move it"
+    assert s["axes"]["slew"]["MEAE"] == pytest.approx(np.mean(np.abs(0.5 - SLEW["y"])), rel=1e-12)
+
+
 def test_dropped_sample_is_held(tmp_path):
     d = 700
     write_bag(tmp_path / "gap", {"slew": SLEW}, scenario="s", controller="c", mode="lockstep",

@@ -23,14 +23,17 @@ reference the controller tracked and ``y`` the **true** position (ground truth),
 count is reported) and the ZOH rule holds the previous sample over the gap. Violations are
 counted against ``u_max`` (drillarm_plant ValveParams) and ``du_max`` = 5 mA/period (SPEC 4.2).
 
-An axis is scored only when the bag has its reference and ground truth and the reference
-moves (``max r > min r``); others are left out of scores.json (named in report.md).
+An axis is scored only when the bag has its reference and ground truth and the scenario
+moves it (its reference per the scenario file; for a bag naming no known scenario, the
+recorded reference: ``max r > min r``); others are left out of scores.json (named in
+report.md).
 
 Latency (report only; needs the recorder's receive times): ``turnaround`` = receive time of
 the command minus receive time of the sensor sample it answers (both taken by the recorder,
 so one clock: controller reaction as seen on the graph, any mode); ``command_latency`` =
 receive time of the command minus the stamp of the sample it answers, only for ``realtime``
-runs (wall-clock stamps; in lockstep stamps are sim time).
+runs (wall-clock stamps; in lockstep stamps are sim time). The stamps are the nominal sample
+times, so when the plant runs behind its schedule the command latency includes that lag.
 
 Controller diagnostics: every numeric value of every DiagnosticStatus on /diagnostics, per
 status name and key: last, median, p99 and max over the diagnostics messages (so a windowed
@@ -330,15 +333,32 @@ def axis_metrics(ax: AxisData, period_s: float | None = None) -> tuple[dict[str,
     return core, details
 
 
+def scenario_moves(name: str) -> dict[str, bool] | None:
+    """Axis -> does the scenario's reference move it (from the scenario file, SPEC 5); None when
+    ``name`` is not a known scenario."""
+    try:
+        from drillarm_plant.scenarios import load_scenario
+        sc = load_scenario(name)
+    except Exception:  # noqa: BLE001 - unknown/synthetic scenario: decide from the recorded data
+        return None
+    t = np.linspace(0.0, sc.duration_s, 4001)
+    return {a: bool(np.ptp(np.asarray(ax.reference(t)[0], dtype=float)) > 0.0) for a, ax in sc.axes.items()}
+
+
 def score_run(run: RunData) -> dict[str, Any]:
-    """scores.json entry of one run (SI units); axes that do not move are left out."""
+    """scores.json entry of one run (SI units). Axes the scenario does not move are left out
+    (decided from the scenario file when the bag names a known scenario, else from the
+    recorded reference), so a controller tracking a wrong, constant reference is still scored."""
     axes: dict[str, Any] = {}
     details: dict[str, Any] = {}
     left_out: dict[str, str] = {}
+    moves = scenario_moves(run.scenario)
     for a, ax in run.axes.items():
         if not np.any(np.isfinite(ax.r)):
             left_out[a] = "no reference in the bag"
-        elif not ax.moves():
+        elif moves is not None and not moves.get(a, False):
+            left_out[a] = f"scenario {run.scenario} does not move it"
+        elif moves is None and not ax.moves():
             left_out[a] = "the reference never moves"
         else:
             axes[a], details[a] = axis_metrics(ax, run.period_s)
