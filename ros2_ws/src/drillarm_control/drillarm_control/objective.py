@@ -91,8 +91,15 @@ def mpc_space(tune_w0: bool = False, w0_range: tuple[float, float] = W0_RANGE,
 #: PID ranges (u in mA, e in rad or m, log10): wide enough for both axes' units.
 PID_RANGES: dict[str, tuple[float, float]] = {"Kp": (1.0, 1e6), "Ki": (1e-2, 1e6), "Kd": (1e-3, 1e4)}
 
-#: ADRC ranges (log10): LSEF gains k1..k3 (u in mA per b0-scaled error), ESO input gain b0,
-#: ESO bandwidth w (rad/s), tracking-differentiator speed r0 (rad/s^2 or m/s^2).
+#: ADRC ranges (log10), the paper's free parameters: LSEF gains k1..k3 (u in mA per b0-scaled
+#: error), ESO input gain b0 (per mA), ESO bandwidth w (rad/s), tracking-differentiator speed r0
+#: (max reference acceleration, rad/s^2 or m/s^2). r0 <= 1e3: already ~40x what the axes can
+#: accelerate (slew full speed 0.23 rad/s within ~10 ms), above it the TD is transparent.
+#: Tried and rejected: the bandwidth parameterisation k = (wc^3, 3 wc^2, 3 wc) (nominally stable by
+#: construction): ITAE drove wc to its upper bound and the loop chattered at the current limit over
+#: the 40 s scenarios (RMS 18-19 mA); the free gains find a position-gain-dominated law
+#: (k1 >> k2, k3: the valve-controlled axis is close to an integrator from current to position)
+#: that does not chatter, although it violates the nominal Routh condition k3 k2 > k1.
 ADRC_RANGES: dict[str, tuple[float, float]] = {"k1": (1.0, 1e7), "k2": (1e-1, 1e5), "k3": (1e-2, 1e3),
                                                "b0": (1.0, 1e5), "w": (5.0, 300.0), "r0": (1e-1, 1e3)}
 

@@ -69,6 +69,16 @@ def parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
     return out
 
 
+_UNITS_NOTE = {"eso_mpc": "MPC weights act on y in rad or m and u in mA (SPEC 4.2); other values SI.",
+               "pid": "Gains: output in gain_unit A (1e-3: mA) per rad or m (SPEC 4.4); other values SI.",
+               "adrc": "Gains: output in gain_unit A (1e-3: mA), b0 per gain_unit (SPEC 4.4); rest SI."}
+
+
+def _fmt_space(space) -> str:
+    return ", ".join(f"{p.name} {p.lo:g}..{p.hi:g}" + (f" (<= {p.upper})" if p.upper else "")
+                     + ("" if p.kind == "float" else f" {p.kind}") for p in space.params)
+
+
 def _fmt_params(params: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in params.items())
 
@@ -110,7 +120,7 @@ def format_validation(axis: str, rows: dict[str, dict[str, Any]]) -> str:
 
 
 def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, options: PSOOptions, seed: int,
-              backend, norm_config: str | None = None, tune_w0: bool = False,
+              backend, norm_config: str | ControllerConfig | None = None, tune_w0: bool = False,
               ranges: dict[str, tuple[float, float]] | None = None, resume: bool = False,
               max_iterations: int | None = None, progress: bool = True, early_stop: bool = True,
               seed_base: bool = True, log=print) -> tuple[ControllerConfig, dict[str, Any]]:
@@ -123,11 +133,13 @@ def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, op
     if seed_base:
         # particle 0: the base as it is; particle 1 (MPC): the paper's optimum. The result is
         # then never worse than either on this objective.
-        candidates = [("base", current_values(base, axis, space.names))]
+        candidates = [("base", lambda: current_values(base, axis, space.names))]
         if base.kind == "eso_mpc":
-            candidates.append(("paper optimum", {**current_values(base, axis, space.names), **PAPER_OPTIMUM}))
-        for label, vals in candidates:
+            candidates.append(("paper optimum", lambda: {**current_values(base, axis, space.names),
+                                                         **PAPER_OPTIMUM}))
+        for label, make in candidates:
             try:
+                vals = make()
                 space.encode(vals)
             except ValueError as exc:
                 log(f"[{axis}] {label} values not put into the initial swarm: {exc}")
@@ -232,6 +244,9 @@ def _run(args, argv) -> int:
     record: dict[str, Any] = {"name": name, "command": cmd, "controller": args.controller, "base": base.name,
                               "seed": args.seed, "options": asdict(options), "axes": {}}
     tuned = base
+    # pid / adrc: J = ITAE / ITAE(base as given), also for the second axis (whose base is then
+    # the configuration with the first axis already tuned)
+    norm_config = args.norm_config or (None if base.kind == "eso_mpc" else base)
     backend = make_backend(args.workers, args.scheduler)
     print(f"backend: {backend.name}, workers {backend.workers}; swarm {options.swarm_size} x "
           f"{options.iterations} iterations, seed {args.seed}")
@@ -239,7 +254,7 @@ def _run(args, argv) -> int:
         for axis in args.axis:
             tuned_axis, rec = tune_axis(
                 axis, tuned, name=name, out_dir=out_dir, options=options, seed=args.seed, backend=backend,
-                norm_config=args.norm_config, tune_w0=args.tune_w0, ranges=ranges, resume=args.resume,
+                norm_config=norm_config, tune_w0=args.tune_w0, ranges=ranges, resume=args.resume,
                 max_iterations=args.max_iterations, progress=not args.no_progress,
                 early_stop=not args.no_early_stop, seed_base=not args.no_seed_base)
             tuned = tuned_axis
@@ -258,7 +273,8 @@ def _run(args, argv) -> int:
           f"{TUNING_SCENARIO[a]}, normalised by {r['info']['norm_config']}); values "
           + _fmt_params(r["pso"]["best_params"])
           for a, r in record["axes"].items()),
-        "Weights act on y in rad or m and u in mA (SPEC 4.2); other values SI. ROS 2 parameter-file layout.",
+        "Search space: " + _fmt_space(space_for(base.kind, tune_w0=args.tune_w0, overrides=ranges)),
+        _UNITS_NOTE[base.kind] + " ROS 2 parameter-file layout.",
     ])
     yaml_path = write_config_yaml(tuned, out_dir / f"{name}.yaml", header=header)
     print(f"wrote {yaml_path}")
