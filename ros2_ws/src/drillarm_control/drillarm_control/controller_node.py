@@ -1,0 +1,518 @@
+"""controller_node: the ROS 2 adapter of the drillarm controllers (SPEC 4, 8).
+
+``ros2 run drillarm_control controller_node --ros-args -p controller:=pltv_mpc -p scenario:=step_slew``
+``ros2 run drillarm_control controller_node --ros-args --params-file tuned.yaml`` (tuner output as is)
+
+One controller per axis of the scenario, built by :func:`drillarm_control.configs.make_controller`
+from the named configuration and the per-axis parameters ``<axis>.<section>.<key>``
+(declared from the configuration, so a parameter file of the configs/tuner layout loads
+as is). The reference preview is ``AxisScenario.reference`` of the same scenario file,
+evaluated on the sample grid exactly as :mod:`drillarm_control.simulate` does.
+
+Subscribes per axis ``/drillarm/<axis>/sensor`` and ``.../pressure``; publishes
+``.../valve_current`` (stamped with the sample it answers), ``.../reference`` (r, r_dot at
+that sample), ``.../estimate`` (ESO z1..z4, controllers with an ESO) and ``/diagnostics``.
+
+Lockstep (``clock_mode: lockstep``, sets ``use_sim_time``): the period-k command is
+computed when the complete sample set of t_k (sensor and pressure of the axis, both
+stamped t_k) has arrived, never on a timer: rclpy delivers ``/clock`` (the time source's
+own subscription) and the samples on separate topics without an ordering guarantee, so a
+sim-time timer woken by ``/clock`` = t_k often runs before the t_k sample has been taken
+(measured with rclpy 7.1.6: a 1 kHz sim-time timer saw the sample of its own tick in 431
+of 500 ticks with the EventsExecutor, 163 of 500 with the SingleThreadedExecutor, and
+coalesced ticks when /clock ran fast). Triggering on the sample set makes the node compute
+u_k from y_k exactly as ``simulate`` does: the DDS run reproduces the offline run bit for bit.
+A sample set that stays incomplete for ``stale_timeout_s`` (wall) is answered with 0 A.
+
+Real time (``clock_mode: realtime``): a wall-clock timer at ``rate_hz``; each tick uses
+the latest sample of each axis (reference time = sample stamp - stamp of the first sample
+seen, i.e. the plant's t_k when the controller was up before the plant started).
+
+Bad input: a non-finite measurement, or no fresh sensor/pressure sample within
+``stale_timeout_s``, gives 0 A and an ERROR diagnostic at once; when good data returns the
+controller is re-initialised from the current measurement (bumpless restart, ``reset``)
+and control resumes. A reference outside the axis limits is clipped and counted.
+A non-finite controller output is replaced by 0 A and counted. Invalid parameters (e.g.
+Nc > Np, a negative weight, a zero rate) are refused with the reason: at start the node
+logs it and exits with code 2; at run time the set is refused and the old value kept.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from drillarm_msgs_py import conversions as cv
+from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.types import MESSAGE_TYPES
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from .configs import KINDS, config_from_parameters, flatten_axis, list_configs, load_config, make_controller
+from .model import build_model
+from .simulate import ReferenceTable
+
+CLOCK_MODES = ("lockstep", "realtime")
+DIAG_EVERY_STEPS = 100
+"""Diagnostics in lockstep: every this many control steps."""
+DIAG_WALL_PERIOD_S = 0.1
+"""Diagnostics in real time (and when no samples come): 10 Hz wall."""
+SUPERVISE_PERIOD_S = 0.01
+"""Wall-clock supervision (stale sample sets in lockstep, diagnostics), s."""
+DEFAULT_BY_KIND = {"eso_mpc": "pltv_mpc", "pid": "pid", "adrc": "adrc"}
+"""Base configuration when a parameter file names only its kind."""
+RUNTIME = ("rate_hz", "stale_timeout_s")
+MATCH_WAIT_S = 2.0
+"""Before its first command the node waits up to this long for the plant's subscription to match."""
+
+
+class ParameterError(ValueError):
+    """An invalid parameter value (the message says which and why)."""
+
+
+def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+class _Axis:
+    """State of one axis loop in the node (latest inputs, counters)."""
+
+    def __init__(self, name: str, y_min: float, y_max: float):
+        self.name = name
+        self.y_min, self.y_max = y_min, y_max
+        self.ctrl = None
+        self.table: ReferenceTable | None = None
+        self.s_ns = -1                    # latest sensor stamp, sim/wall ns
+        self.y = math.nan
+        self.s_wall = -math.inf           # monotonic arrival time of the latest sensor sample
+        self.p_ns = -1
+        self.p1 = self.p2 = math.nan
+        self.p_wall = -math.inf
+        self.pending_ns = -1              # newest stamp seen (sensor or pressure)
+        self.pending_wall = 0.0           # when it first arrived
+        self.answered_ns = -1             # stamp of the last sample answered
+        self.need_reset = True
+        self.bad = ""                     # reason of the current bad-input state ("" = good)
+        self.matched = False
+        # counters
+        self.steps = 0
+        self.rejected = 0
+        self.stale = 0
+        self.clipped = 0
+        self.nonfinite_out = 0
+        self.deadline_misses = 0
+        self.resets = 0
+        self.repeated = 0
+        self.solve_sum = 0.0
+        self.solve_max = 0.0
+        self.last_diag: dict = {}
+        self.last_u = 0.0
+
+
+class ControllerNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kw):
+        super().__init__("controller_node", **kw)
+        self.done = False
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._declare()
+        self.config = self._build_config(self._flat)
+        self.ax: dict[str, _Axis] = {}
+        for a in self.axes:
+            m = build_model(a)
+            self.ax[a] = _Axis(a, m.y_min, m.y_max)
+        self._install_controllers(self.config, self.axes, warm_up=True)
+        self.step_count = 0
+        self._last_diag_wall = time.monotonic()
+        self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
+        self._timer = None
+        self._last_tick = 0.0
+        self._make_endpoints()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
+        if self.clock_mode == "realtime":
+            self._timer = self.create_timer(1.0 / self.rate_hz, self._tick, clock=self._steady)
+        self.get_logger().info(
+            f"controller {self.config.name} ({self.config.kind}) on {', '.join(self.axes)}, scenario "
+            f"{self.scenario.name}, {self.clock_mode} at {self.rate_hz:g} Hz")
+
+    # --- parameters -----------------------------------------------------------------------
+    def _param(self, name: str, default, description: str, *, read_only: bool = True, frange=None,
+               dynamic: bool = False, choices: tuple[str, ...] | None = None):
+        d = ParameterDescriptor(name=name, description=description, read_only=read_only,
+                                dynamic_typing=dynamic)
+        if frange is not None:
+            d.floating_point_range = _frange(*frange)
+        if choices:
+            d.additional_constraints = "one of: " + ", ".join(choices)
+        try:
+            value = self.declare_parameter(name, default, d).value
+        except ParameterException as exc:
+            raise ParameterError(f"parameter {name}: {exc}") from None
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"parameter {name} must be finite, got {value!r}")
+        if choices and value not in choices:
+            raise ParameterError(f"parameter {name} must be one of {choices}, got {value!r}")
+        return value
+
+    def _declare(self) -> None:
+        from drillarm_plant.scenarios import load_scenario
+
+        P = self._param
+        scen = P("scenario", "paper_slew", "scenario name or YAML path: its axes are controlled and its "
+                 "reference is tracked")
+        try:
+            self.scenario = load_scenario(scen)
+        except ValueError as exc:
+            raise ParameterError(f"parameter scenario: {exc}") from None
+        self.axes = tuple(a for a in ("slew", "pitch") if a in self.scenario.axes)
+        self.clock_mode = P("clock_mode", "lockstep", "lockstep (answer each sample of the sim-time plant) "
+                            "or realtime (wall-clock timer at rate_hz)", choices=CLOCK_MODES)
+        self.rate_hz = P("rate_hz", 1000.0, "control rate, Hz (Ts = 1/rate_hz; lockstep: must equal the "
+                         "plant's 1/period_s)", read_only=False, frange=(1e-3, 1e5))
+        self.period_ns = int(round(1e9 / self.rate_hz))
+        self.stale_timeout_s = P("stale_timeout_s", 0.05, "no fresh sensor/pressure sample for this long "
+                                 "(wall) -> 0 A and ERROR, s", read_only=False, frange=(1e-4, 3600.0))
+        ctrl_name = P("controller", "", "named configuration (" + ", ".join(list_configs()) + ") or a YAML "
+                      "path; empty = config_name/kind from a parameter file, else pltv_mpc")
+        kind = P("kind", "", "controller kind of a parameter file (eso_mpc, pid, adrc); empty = the "
+                 "configuration's")
+        cfg_name = P("config_name", "", "name of the configuration in a parameter file (informational)")
+        P("description", "", "description of the configuration (informational)")
+        if kind and kind not in KINDS:
+            raise ParameterError(f"parameter kind must be one of {KINDS}, got {kind!r}")
+        try:
+            if ctrl_name:
+                base = load_config(ctrl_name)
+                if kind and kind != base.kind:
+                    raise ParameterError(f"parameter kind={kind!r} contradicts controller={ctrl_name!r} "
+                                         f"(kind {base.kind!r})")
+            elif kind:
+                same = cfg_name in list_configs() and load_config(cfg_name).kind == kind
+                base = load_config(cfg_name if same else DEFAULT_BY_KIND[kind])
+            else:
+                base = load_config(cfg_name if cfg_name in list_configs() else "pltv_mpc")
+        except ValueError as exc:
+            raise ParameterError(f"parameter controller: {exc}") from None
+        self.kind = base.kind
+        self.config_label = cfg_name or base.name
+        missing = [a for a in self.axes if a not in base.axes]
+        if missing:
+            raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} of "
+                                 f"scenario {self.scenario.name!r}")
+        self._flat: dict[str, object] = {}
+        for a in base.axes:
+            for name, default in flatten_axis(base, a).items():
+                sec = name.split(".")[1]
+                v = P(name, default, f"{a} {sec} setting (drillarm_control.configs, {self.kind}); SI units, "
+                      "MPC weights on u in mA", read_only=False, dynamic=True)
+                self._flat[name] = v
+
+    def _build_config(self, flat: dict):
+        try:
+            return config_from_parameters(dict(flat), self.kind, name=self.config_label)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+
+    def _install_controllers(self, config, axes, warm_up: bool = False,
+                             period_s: float | None = None) -> None:
+        """Build (and validate) the controllers of ``axes``; ParameterError leaves the old ones."""
+        ts = (self.period_ns if period_s is None else int(round(period_s * 1e9))) / 1e9
+        built = {}
+        try:
+            for a in axes:
+                built[a] = make_controller(a, config, plant_params=None, period_s=ts)
+                if warm_up:  # JIT compile / first-call costs on a throwaway instance
+                    tmp = make_controller(a, config, plant_params=None, period_s=ts)
+                    y0 = self.scenario.axes[a].initial
+                    tmp.reset(y0, 3.5e6, 3.5e6)
+                    for _ in range(3):
+                        tmp.step(y0, 3.5e6, 3.5e6, np.full(tmp.preview + 1, y0))
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        n = int(round(self.scenario.duration_s / ts))
+        for a, c in built.items():
+            ax = self.ax[a]
+            ax.ctrl = c
+            ax.table = ReferenceTable(self.scenario.axes[a], int(round(ts * 1e9)), n, c.preview)
+            ax.need_reset = True
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        flat = dict(self._flat)
+        rate = self.rate_hz
+        stale = self.stale_timeout_s
+        tuning = False
+        for prm in params:
+            if prm.name in self._flat:
+                if prm.type_ == Parameter.Type.NOT_SET:
+                    return SetParametersResult(successful=False, reason=f"{prm.name} cannot be undeclared")
+                flat[prm.name] = prm.value
+                tuning = True
+            elif prm.name == "rate_hz":
+                rate = prm.value
+            elif prm.name == "stale_timeout_s":
+                stale = prm.value
+            else:
+                return SetParametersResult(successful=False,
+                                           reason=f"{prm.name} cannot change at run time (restart the node)")
+        for name, v in (("rate_hz", rate), ("stale_timeout_s", stale)):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v <= 0:
+                return SetParametersResult(successful=False, reason=f"{name} must be a finite number > 0, "
+                                           f"got {v!r}")
+        new_period_ns = int(round(1e9 / rate))
+        if tuning or new_period_ns != self.period_ns:
+            try:
+                cfg = self._build_config(flat)
+                self._install_controllers(cfg, self.axes, period_s=new_period_ns / 1e9)
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            self.config = cfg
+            self._flat = flat
+            self.get_logger().info("parameters changed: controllers rebuilt, re-initialised from the next "
+                                   "measurement")
+        self.stale_timeout_s = float(stale)
+        if new_period_ns != self.period_ns:
+            self.period_ns = new_period_ns
+            self.rate_hz = float(rate)
+            if self._timer is not None:
+                self._timer.cancel()
+                self.destroy_timer(self._timer)
+                self._timer = self.create_timer(1.0 / self.rate_hz, self._tick, clock=self._steady)
+        return SetParametersResult(successful=True)
+
+    # --- endpoints --------------------------------------------------------------------------
+    def _make_endpoints(self) -> None:
+        if self.clock_mode == "lockstep" and not self.get_parameter("use_sim_time").value:
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        jt = MESSAGE_TYPES["sensor"]
+        self.pub_cmd, self.pub_ref, self.pub_est = {}, {}, {}
+        self.msg_cmd, self.msg_ref, self.msg_est = {}, {}, {}
+        for a in self.axes:
+            self.pub_cmd[a] = self.create_publisher(MESSAGE_TYPES["valve_current"], topics.valve_current(a),
+                                                    qos.LOOP)
+            self.pub_ref[a] = self.create_publisher(MESSAGE_TYPES["reference"], topics.reference(a), qos.LOOP)
+            self.pub_est[a] = self.create_publisher(MESSAGE_TYPES["estimate"], topics.estimate(a), qos.LOOP)
+            self.msg_cmd[a] = cv.valve_current_msg(a, 0, 0.0)
+            self.msg_ref[a] = cv.reference_msg(a, 0, 0.0, 0.0)
+            self.msg_est[a] = cv.estimate_msg(0, [0.0] * 4)
+        self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS)
+        for a in self.axes:
+            self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), qos.LOOP)
+            self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
+                                     lambda m, a=a: self._on_pressure(a, m), qos.LOOP)
+
+    # --- inputs ---------------------------------------------------------------------------
+    def _on_sensor(self, a: str, msg) -> None:
+        ax = self.ax[a]
+        ns = cv.stamp_to_ns(msg.header.stamp)
+        ax.s_ns, ax.y, ax.s_wall = ns, cv.sensor_value(msg), time.monotonic()
+        self._arrived(ax, ns)
+
+    def _on_pressure(self, a: str, msg) -> None:
+        ax = self.ax[a]
+        ns = cv.stamp_to_ns(msg.header.stamp)
+        ax.p_ns, (ax.p1, ax.p2), ax.p_wall = ns, cv.pressure_values(msg), time.monotonic()
+        self._arrived(ax, ns)
+
+    def _arrived(self, ax: _Axis, ns: int) -> None:
+        if self._origin_ns is None:
+            self._origin_ns = ns
+        if ns > ax.pending_ns:
+            ax.pending_ns, ax.pending_wall = ns, time.monotonic()
+        if self.clock_mode == "lockstep" and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns:
+            self._control(ax, ns, ax.y, ax.p1, ax.p2)
+
+    # --- control --------------------------------------------------------------------------
+    def _reference(self, ax: _Axis, t_ns: int) -> np.ndarray:
+        pn = self.period_ns
+        if t_ns >= 0 and t_ns % pn == 0:
+            k = t_ns // pn
+            ref = ax.table.at(k)
+            if ref.size == ax.ctrl.preview + 1:
+                return ref
+        times = (t_ns + np.arange(ax.ctrl.preview + 1, dtype=np.int64) * pn) * 1e-9  # simulate's contract
+        return np.asarray(self.scenario.axes[ax.name].reference(times)[0], dtype=float)
+
+    def _control(self, ax: _Axis, ns: int, y: float, p1: float, p2: float, stale: str = "",
+                 detail: str = "") -> None:
+        """Compute and publish the command answering the sample stamped ``ns``.
+
+        ``stale``: '' or the kind of stale input ('stale sensor', 'stale pressure'); then 0 A.
+        """
+        ax.answered_ns = max(ax.answered_ns, ns)
+        t_ref = ns - (self._origin_ns or 0)
+        ref = self._reference(ax, t_ref)
+        if ref.min() < ax.y_min or ref.max() > ax.y_max:
+            ref = np.clip(ref, ax.y_min, ax.y_max)
+            ax.clipped += 1
+            if ax.clipped == 1:
+                self.get_logger().warning(f"{ax.name}: reference outside the axis limits [{ax.y_min}, "
+                                          f"{ax.y_max}] clipped (counted in diagnostics)")
+        bad = stale
+        if not bad and not (math.isfinite(y) and math.isfinite(p1) and math.isfinite(p2)):
+            bad, detail = "non-finite measurement", f"position {y!r}, p1 {p1!r}, p2 {p2!r}"
+            ax.rejected += 1
+        if bad:
+            u = 0.0
+            ax.need_reset = True
+            if ax.bad != bad:
+                if bad.startswith("stale"):
+                    ax.stale += 1
+                ax.bad = bad
+                self.get_logger().error(f"{ax.name}: {bad} ({detail}): valve command 0 A until the data "
+                                        "is good")
+                self._publish_diagnostics(ns)
+        else:
+            if ax.need_reset:
+                ax.ctrl.reset(y, p1, p2)  # bumpless (re)start from the current measurement
+                ax.need_reset = False
+                ax.resets += 1
+                if ax.bad:
+                    self.get_logger().info(f"{ax.name}: data good again, controller re-initialised from the "
+                                           "measurement, control resumed")
+                    ax.bad = ""
+                    self._publish_diagnostics(ns)
+            u = ax.ctrl.step(y, p1, p2, ref)
+            d = ax.ctrl.diagnostics
+            ax.last_diag = d
+            st = float(d.get("solve_time_s", 0.0))
+            ax.solve_sum += st
+            ax.solve_max = max(ax.solve_max, st)
+            if st > self.period_ns * 1e-9:
+                ax.deadline_misses += 1
+            if not math.isfinite(u):
+                ax.nonfinite_out += 1
+                u = 0.0
+            ax.steps += 1
+        ax.last_u = u
+        self._publish(ax, ns, u, ref, t_ref)
+        self.step_count += 1
+        if self.clock_mode == "lockstep" and self.step_count % DIAG_EVERY_STEPS == 0:
+            self._publish_diagnostics(ns)
+
+    def _publish(self, ax: _Axis, ns: int, u: float, ref: np.ndarray, t_ref_ns: int) -> None:
+        a = ax.name
+        if not ax.matched:  # the first command must not be lost to discovery
+            end = time.monotonic() + MATCH_WAIT_S
+            while self.pub_cmd[a].get_subscription_count() < 1 and time.monotonic() < end:
+                time.sleep(0.002)
+            ax.matched = True
+        sec, nsec = divmod(ns, cv.NS_PER_S)
+        m = self.msg_cmd[a]
+        m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        m.effort[0] = u
+        self.pub_cmd[a].publish(m)
+        r = self.msg_ref[a]
+        r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
+        r.position[0] = float(ref[0])
+        r.velocity[0] = float(self.scenario.axes[a].reference(t_ref_ns * 1e-9)[1])
+        self.pub_ref[a].publish(r)
+        z = ax.last_diag.get("z") if not ax.bad else None
+        if z is not None and len(z) == 4:
+            e = self.msg_est[a]
+            e.header.stamp.sec, e.header.stamp.nanosec = sec, nsec
+            ep = e.position
+            ep[0], ep[1], ep[2], ep[3] = z
+            self.pub_est[a].publish(e)
+
+    def _tick(self) -> None:
+        """Real time: one control step per axis with the latest samples."""
+        now = time.monotonic()
+        late = self._last_tick and (now - self._last_tick) > 2.0 / self.rate_hz
+        self._last_tick = now
+        for ax in self.ax.values():
+            if late:
+                ax.deadline_misses += 1
+            if ax.s_ns < 0 and ax.p_ns < 0:
+                continue  # nothing to answer yet
+            stale = detail = ""
+            age_s, age_p = now - ax.s_wall, now - ax.p_wall
+            if age_s > self.stale_timeout_s or age_p > self.stale_timeout_s:
+                stale = "stale sensor" if age_s > self.stale_timeout_s else "stale pressure"
+                detail = f"no sample for {max(age_s, age_p):.3f} s"
+            elif ax.s_ns <= ax.answered_ns:
+                ax.repeated += 1
+            self._control(ax, max(ax.s_ns, 0), ax.y, ax.p1, ax.p2, stale, detail)
+
+    def _supervise(self) -> None:
+        now = time.monotonic()
+        if self.clock_mode == "lockstep":
+            for ax in self.ax.values():
+                if ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
+                    which = "sensor" if ax.s_ns < ax.pending_ns else "pressure"
+                    self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2, f"stale {which}",
+                                  f"incomplete sample set for {now - ax.pending_wall:.3f} s")
+        if now - self._last_diag_wall >= (DIAG_WALL_PERIOD_S if self.clock_mode == "realtime" else 1.0):
+            self._publish_diagnostics(max((ax.answered_ns for ax in self.ax.values()), default=0))
+
+    # --- diagnostics ------------------------------------------------------------------------
+    def _publish_diagnostics(self, ns: int) -> None:
+        self._last_diag_wall = time.monotonic()
+        if self.clock_mode == "realtime":
+            ns = self.get_clock().now().nanoseconds
+        statuses = []
+        for ax in self.ax.values():
+            d = ax.last_diag
+            status = d.get("status", "ok")
+            if ax.bad:
+                level, msg = "ERROR", ax.bad + ": valve command 0 A"
+            elif ax.steps == 0:
+                level, msg = "WARN", "waiting for samples"
+            elif status not in ("ok", None) or ax.clipped or ax.nonfinite_out:
+                level, msg = "WARN", f"controller status {status}"
+            else:
+                level, msg = "OK", "ok"
+            statuses.append(cv.diagnostic_status(
+                f"controller_node/{ax.name}", f"drillarm/{ax.name}", level, msg,
+                {"controller": self.config.name, "kind": self.kind, "steps": ax.steps,
+                 "solve_time_s": float(d.get("solve_time_s", 0.0)),
+                 "solve_time_mean_s": ax.solve_sum / ax.steps if ax.steps else 0.0,
+                 "solve_time_max_s": ax.solve_max, "solver_status": str(d.get("qp_status", status)),
+                 "controller_status": str(status), "fallbacks": int(d.get("fallbacks", 0)),
+                 "deadline_misses": ax.deadline_misses, "rejected_inputs": ax.rejected,
+                 "stale_events": ax.stale, "reference_clipped": ax.clipped,
+                 "nonfinite_outputs": ax.nonfinite_out, "resets": ax.resets,
+                 "repeated_samples": ax.repeated, "last_command_A": float(ax.last_u)}))
+        self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ControllerNode()
+        except ParameterError as exc:
+            rclpy.logging.get_logger("controller_node").fatal(f"invalid parameters, not starting: {exc}")
+            return 2
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor()
+        ex.add_node(node)
+        # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
+        while rclpy.ok() and not node.done:
+            ex.spin_once(timeout_sec=0.1)
+        ex.shutdown()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,556 @@
+"""plant_node: the ROS 2 adapter of :class:`drillarm_plant.plant.Plant` (SPEC 8).
+
+``ros2 run drillarm_plant plant_node --ros-args -p scenario:=step_slew -p clock_mode:=lockstep``
+
+Topics (names, types, QoS and conversions from drillarm_msgs_py), per axis of the scenario:
+publishes ``/drillarm/<axis>/sensor``, ``.../pressure``, ``.../ground_truth``; subscribes
+``/drillarm/<axis>/valve_current``; publishes ``/clock`` (lockstep) and ``/diagnostics``.
+
+Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeatable):
+
+1. Start: wait until every sensor topic has ``wait_for_subscribers`` matched
+   subscriptions and every valve_current topic ``wait_for_publishers`` matched publishers,
+   then ``start_delay_s`` more (the other endpoints of the same nodes match meanwhile), so
+   no sample and no command is lost to discovery.
+2. At t_k = k period_ns (integer ns, from 0): publish ``/clock`` = t_k, then per axis the
+   sensor, pressure and ground-truth messages, all stamped t_k.
+3. Wait for a valve_current command stamped exactly t_k on EVERY axis. A command with
+   another stamp is not an answer to this sample (counted as ``late_commands``); a NaN/inf
+   answer counts as the answer but is ignored (the valve keeps its last valid current);
+   an out-of-range one is clamped to +-u_max. Both are counted.
+4. Step the plant exactly one period with those currents (ZOH), k += 1, go to 2.
+5. No complete answer within ``lockstep_timeout_s`` of wall time after the sample: the
+   controller is taken as lost. The valve is centred (0 A, warning) and the plant goes on
+   in free run at about real-time pace (``period_s`` of wall time per period, /clock and
+   samples still published) with real-time semantics (latest command held, watchdog), so
+   the arm's response is visible. A complete answer stamped with the current sample
+   resumes lockstep.
+6. At the end (``duration_s``, default the scenario's: n = round(duration / period)
+   periods, the same count as drillarm_control.simulate) the node logs, publishes final
+   diagnostics and, with ``exit_at_end``, exits 0 after its subscribers have acknowledged
+   every message.
+
+Real-time protocol (``clock_mode: realtime``): a wall-clock timer at ``period_s``; each
+tick steps the plant up to wall time (at most ``MAX_CATCHUP`` periods, the rest counted as
+overruns) with the latest command held (ZOH), then publishes the samples. Stamps are wall
+time ``t0_wall + t_k`` (t0_wall = system time at the start), so t_k = stamp - first stamp.
+The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
+
+Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in real time):
+one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
+late_commands, watchdog_trips, applied_current_A) and one for the node (mode, periods,
+sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands, controller_losses,
+overruns).
+
+Parameters are declared with descriptors (units, ranges). Invalid values are refused at
+start (fatal log line with the reason, exit code 2) and at run time (set refused with the
+reason, old value kept). Only the timeouts and ``exit_at_end`` can change at run time.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import fields, replace
+
+import rclpy
+from drillarm_msgs_py import conversions as cv
+from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+
+from .params import PlantParams
+from .plant import Plant
+from .scenarios import load_scenario
+from .sensors import DROPOUT_MODES, SensorParams
+
+CLOCK_MODES = ("lockstep", "realtime")
+DIAG_EVERY_PERIODS = 100
+"""Diagnostics period in lockstep and free run, control periods."""
+DIAG_WALL_PERIOD_S = 0.1
+"""Diagnostics period in real time, s (10 Hz)."""
+SUPERVISE_PERIOD_S = 0.02
+"""Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
+MAX_CATCHUP = 20
+"""Real time / free run: at most this many periods are stepped per timer tick."""
+
+SCALE_KEYS = ("J_t_scale", "beta_e_scale", "friction_scale", "dead_zone_scale")
+PHYSICAL = {  # parameter -> (PlantParams section, field, unit)
+    "p_s": ("fluid", "p_s", "Pa, supply pressure"),
+    "beta_e": ("fluid", "beta_e", "Pa, nominal bulk modulus (before beta_e_scale)"),
+    "u_max": ("valve", "u_max", "A, valve current limit (commands are clamped to +-u_max)"),
+    "u_dz": ("valve", "u_dz", "A, nominal dead-zone half-width (before dead_zone_scale)"),
+    "F_0": ("pitch", "F_0", "N, static load on the cylinder opposing extension"),
+}
+RUNTIME = ("lockstep_timeout_s", "watchdog_timeout_s", "exit_at_end")
+
+
+class ParameterError(ValueError):
+    """An invalid parameter value (the message says which and why)."""
+
+
+def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def _irange(lo: int, hi: int) -> list[IntegerRange]:
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+class _AxisStats:
+    __slots__ = ("commands", "rejected", "clamped", "late", "trips", "tripped")
+
+    def __init__(self):
+        self.commands = self.rejected = self.clamped = self.late = self.trips = 0
+        self.tripped = False
+
+
+class PlantNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kw):
+        super().__init__("plant_node", **kw)
+        self._declare_and_build()
+        self.done = False
+        self.exit_code = 0
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        p = self.plant
+        self.axes = p.axes
+        self.u_max = p.params.valve.u_max
+        self.period_ns = p.period_ns
+        self.n_end = int(round(self.duration_s / p.period_s))
+        self.stats = {a: _AxisStats() for a in self.axes}
+        self._current = dict.fromkeys(self.axes, 0.0)       # held valid current per axis, A
+        self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
+        self._last_cmd_wall = dict.fromkeys(self.axes, -math.inf)
+        self.mode = "waiting"
+        self.t_pub = -1                  # stamp (sim ns) of the last published sample
+        self._sample_wall = 0.0          # monotonic time the last sample went out
+        self.waiting_s = 0.0
+        self.losses = 0
+        self.overruns = 0
+        self.start_wall = 0.0
+        self.t0_wall_ns = 0
+        self._rt_timer = None
+        self._ready_since: float | None = None
+        self._last_diag_wall = 0.0
+        self._make_endpoints()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
+        self.get_logger().info(
+            f"scenario {p.scenario.name} ({', '.join(self.axes)}), {self.clock_mode}, period "
+            f"{p.period_s * 1e3:g} ms, {self.n_end} periods; waiting for {self.wait_subs} subscriber(s) per "
+            f"sample topic and {self.wait_pubs} publisher(s) per command topic")
+
+    # --- parameters -----------------------------------------------------------------------
+    def _param(self, name: str, default, description: str, *, read_only: bool = True, frange=None,
+               irange=None, choices: tuple[str, ...] | None = None):
+        d = ParameterDescriptor(name=name, description=description, read_only=read_only)
+        if frange is not None:
+            d.floating_point_range = _frange(*frange)
+        if irange is not None:
+            d.integer_range = _irange(*irange)
+        if choices:
+            d.additional_constraints = "one of: " + ", ".join(choices)
+        try:
+            value = self.declare_parameter(name, default, d).value
+        except ParameterException as exc:  # out of range, wrong type
+            raise ParameterError(f"parameter {name}: {exc}") from None
+        if isinstance(default, float) and isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f"parameter {name} must be finite, got {value!r}")
+        if choices and value not in choices:
+            raise ParameterError(f"parameter {name} must be one of {choices}, got {value!r}")
+        return value
+
+    def _declare_and_build(self) -> None:
+        P = self._param
+        scen = P("scenario", "paper_slew", "scenario name (drillarm_plant/scenarios) or path to a YAML file")
+        try:
+            sc = load_scenario(scen)
+        except ValueError as exc:
+            raise ParameterError(f"parameter scenario: {exc}") from None
+        self.clock_mode = P("clock_mode", "lockstep", "lockstep (simulated time, /clock) or realtime (wall "
+                            "clock)", choices=CLOCK_MODES)
+        period_s = P("period_s", 1e-3, "control period Ts, s", frange=(1e-5, 1.0))
+        dur = P("duration_s", 0.0, "run length, s (0 = the scenario's duration_s)", frange=(0.0, 1e7))
+        seed = P("seed", 0, "seed of the sensor noise and dropouts", irange=(0, 2 ** 31 - 1))
+        self.lockstep_timeout_s = P("lockstep_timeout_s", 1.0, "lockstep: wall time to wait for the "
+                                    "commands of a sample before the controller counts as lost, s",
+                                    read_only=False, frange=(1e-3, 3600.0))
+        self.watchdog_timeout_s = P("watchdog_timeout_s", 0.05, "realtime/free run: a valve whose last "
+                                    "command is older than this (wall time) is centred, s",
+                                    read_only=False, frange=(1e-4, 3600.0))
+        self.wait_subs = P("wait_for_subscribers", 1, "lockstep/realtime start only when every sensor topic "
+                           "has this many matched subscriptions (launcher: 2 with the recorder)",
+                           irange=(0, 1000))
+        self.wait_pubs = P("wait_for_publishers", 1, "... and every valve_current topic this many publishers",
+                           irange=(0, 1000))
+        self.start_delay_s = P("start_delay_s", 0.5, "after the wait conditions hold, wait this much longer "
+                               "(wall) so the other endpoints of the same nodes (ground truth, /clock) match "
+                               "too, s", frange=(0.0, 3600.0))
+        self.exit_at_end = P("exit_at_end", False, "exit (code 0) at the end of the scenario",
+                             read_only=False)
+        # sensors: defaults are the scenario's settings
+        sp0 = sc.sensor_params()
+        sens = {}
+        for f in fields(SensorParams):
+            v0 = getattr(sp0, f.name)
+            name = f"sensors.{f.name}"
+            doc = f"sensor setting {f.name} (drillarm_plant.sensors.SensorParams; default: the scenario's)"
+            if f.name == "dropout_mode":
+                sens[f.name] = P(name, str(v0), doc, choices=DROPOUT_MODES)
+            elif f.name == "encoder_bits":
+                sens[f.name] = P(name, int(v0), doc + ", bits per turn, 0 = ideal", irange=(0, 48))
+            elif f.name == "delay_periods":
+                sens[f.name] = P(name, int(v0), doc + ", periods", irange=(0, 100000))
+            elif f.name == "dropout_probability":
+                sens[f.name] = P(name, float(v0), doc + ", 0..1", frange=(0.0, 1.0))
+            else:
+                sens[f.name] = P(name, float(v0), doc + " (SI units, >= 0)", frange=(0.0, 1e12))
+        # plant: the scenario's off-nominal scale factors, and a few physical values
+        scales = {}
+        for k in SCALE_KEYS:
+            scales[k] = P(f"plant.{k}", float(sc.plant.get(k, 1.0)), f"plant scale factor {k} "
+                          "(PlantParams.scaled; default: the scenario's)", frange=(1e-3, 1e3))
+        nominal = PlantParams()
+        phys = {}
+        for k, (sec, fld, doc) in PHYSICAL.items():
+            phys[k] = P(f"plant.{k}", float(getattr(getattr(nominal, sec), fld)), doc, frange=(-1e12, 1e12)
+                        if k == "F_0" else (0.0, 1e12))
+        try:
+            sensor_params = SensorParams(**sens).validate()
+            secs = {}
+            for k, (sec, fld, _) in PHYSICAL.items():
+                secs.setdefault(sec, {})[fld] = phys[k]
+            params = replace(nominal, **{s: replace(getattr(nominal, s), **kv) for s, kv in secs.items()})
+            params.validate()
+            plant_scales = {k: v for k, v in scales.items() if k in sc.plant or v != 1.0}
+            sc = replace(sc, plant=plant_scales)
+            self.plant = Plant(params, sc, sensor_params=sensor_params, seed=seed, period_s=period_s)
+        except (ValueError, TypeError) as exc:
+            raise ParameterError(str(exc)) from None
+        self.duration_s = dur if dur > 0 else sc.duration_s
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name not in RUNTIME:
+                return SetParametersResult(successful=False,
+                                           reason=f"{prm.name} cannot change at run time (restart the node)")
+            if prm.name == "exit_at_end":
+                if prm.type_ != ParameterType.PARAMETER_BOOL:
+                    return SetParametersResult(successful=False, reason="exit_at_end must be a bool")
+            elif not (isinstance(prm.value, float) and math.isfinite(prm.value) and prm.value > 0):
+                why = f"{prm.name} must be a finite time > 0 s, got {prm.value!r}"
+                return SetParametersResult(successful=False, reason=why)
+        for prm in params:
+            setattr(self, prm.name, prm.value)
+        return SetParametersResult(successful=True)
+
+    # --- endpoints --------------------------------------------------------------------------
+    def _make_endpoints(self) -> None:
+        jt = MESSAGE_TYPES["sensor"]
+        loop = qos.LOOP
+        self.pub_sensor, self.pub_pressure, self.pub_truth = {}, {}, {}
+        self.msg_sensor, self.msg_pressure, self.msg_truth = {}, {}, {}
+        self.sub_cmd = {}
+        zero_truth = dict.fromkeys(GROUND_TRUTH_FIELDS, 0.0)
+        for a in self.axes:
+            self.pub_sensor[a] = self.create_publisher(jt, topics.sensor(a), loop)
+            self.pub_pressure[a] = self.create_publisher(MESSAGE_TYPES["pressure"], topics.pressure(a), loop)
+            self.pub_truth[a] = self.create_publisher(MESSAGE_TYPES["ground_truth"], topics.ground_truth(a),
+                                                      loop)
+            # preallocated messages, updated in place (publish serialises synchronously)
+            self.msg_sensor[a] = cv.sensor_msg(a, 0, 0.0)
+            self.msg_pressure[a] = cv.pressure_msg(0, 0.0, 0.0)
+            self.msg_truth[a] = cv.ground_truth_msg(0, zero_truth)
+            vc = topics.valve_current(a)
+            self.sub_cmd[a] = self.create_subscription(MESSAGE_TYPES["valve_current"], vc,
+                                                       lambda m, a=a: self._on_command(a, m), loop)
+        self.pub_clock = (self.create_publisher(MESSAGE_TYPES["clock"], topics.CLOCK, qos.CLOCK)
+                          if self.clock_mode == "lockstep" else None)
+        self.msg_clock = cv.clock_msg(0)
+        self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS)
+
+    def _graph_ready(self) -> bool:
+        for a in self.axes:
+            if self.pub_sensor[a].get_subscription_count() < self.wait_subs:
+                return False
+        if self.wait_pubs > 0:
+            for a in self.axes:
+                if self.sub_cmd[a].get_publisher_count() < self.wait_pubs:
+                    return False
+        return True
+
+    # --- samples ------------------------------------------------------------------------------
+    def _stamp_ns(self) -> int:
+        t = self.plant.t_ns
+        return t if self.clock_mode == "lockstep" else self.t0_wall_ns + t
+
+    def _publish_sample(self) -> None:
+        p = self.plant
+        ns = self._stamp_ns()
+        sec, nsec = divmod(ns, cv.NS_PER_S)
+        if self.pub_clock is not None:
+            c = self.msg_clock.clock
+            c.sec, c.nanosec = sec, nsec
+            self.pub_clock.publish(self.msg_clock)
+        meas = p.measure()
+        truth = p.truth()
+        for a in self.axes:
+            m = meas[a]
+            s = self.msg_sensor[a]
+            s.header.stamp.sec, s.header.stamp.nanosec = sec, nsec
+            s.position[0] = m.position
+            pr = self.msg_pressure[a]
+            pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
+            pr.position[0] = m.p1
+            pr.position[1] = m.p2
+            g = self.msg_truth[a]
+            g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
+            tr = truth[a]
+            gp = g.position
+            for i, key in enumerate(GROUND_TRUTH_FIELDS):
+                gp[i] = tr[key]
+            self.pub_sensor[a].publish(s)
+            self.pub_pressure[a].publish(pr)
+            self.pub_truth[a].publish(g)
+            self._answered[a] = False
+        self.t_pub = p.t_ns
+        self._sample_wall = time.monotonic()
+
+    def _step(self, currents: dict[str, float]) -> bool:
+        """One period; True when the run has reached its end."""
+        self.plant.step(currents)
+        k = self.plant.k
+        if k % DIAG_EVERY_PERIODS == 0 and self.mode != "realtime":
+            self._publish_diagnostics()
+        return k >= self.n_end
+
+    # --- commands -----------------------------------------------------------------------------
+    def _on_command(self, axis: str, msg) -> None:
+        st = self.stats[axis]
+        st.commands += 1
+        ns = cv.stamp_to_ns(msg.header.stamp)
+        u = cv.valve_current_value(msg)
+        # lockstep (and before the start) only an answer to the current sample counts
+        lock = self.mode == "lockstep" or (self.mode == "waiting" and self.clock_mode == "lockstep")
+        t_expect = self.t_pub if self.clock_mode == "lockstep" else self.t0_wall_ns + self.t_pub
+        if lock and ns != t_expect:
+            st.late += 1  # not an answer to the current sample (old, duplicate or from the future)
+            return
+        if not math.isfinite(u):
+            st.rejected += 1
+            if st.rejected == 1 or st.rejected % 1000 == 0:
+                self.get_logger().warning(f"{axis}: non-finite valve current {u!r} ignored ({st.rejected} "
+                                          f"so far); the valve keeps {self._current[axis]!r} A")
+        else:
+            if u > self.u_max or u < -self.u_max:
+                st.clamped += 1
+                u = self.u_max if u > 0 else -self.u_max
+            self._current[axis] = u
+            self._last_cmd_wall[axis] = time.monotonic()
+        if self.mode in ("lockstep", "free_run") and ns == t_expect:
+            self._answered[axis] = True
+            if all(self._answered.values()):
+                if self.mode == "free_run":
+                    self._resume_lockstep()
+                self._lockstep_advance()
+
+    def _lockstep_advance(self) -> None:
+        self.waiting_s += time.monotonic() - self._sample_wall
+        if self._step(self._current):
+            self._finish()
+        else:
+            self._publish_sample()
+
+    # --- modes --------------------------------------------------------------------------------
+    def _start(self) -> None:
+        self.start_wall = time.monotonic()
+        self._last_diag_wall = self.start_wall
+        self.t0_wall_ns = self.get_clock().now().nanoseconds
+        now = time.monotonic()
+        for a in self.axes:
+            self._last_cmd_wall[a] = now  # the watchdog counts from the start
+        if self.clock_mode == "lockstep":
+            self.mode = "lockstep"
+        else:
+            self.mode = "realtime"
+            self._start_wall_timer()
+        self.get_logger().info(f"graph ready: {self.mode} run started")
+        if self.n_end <= 0:
+            self._finish()
+            return
+        self._publish_sample()
+
+    def _start_wall_timer(self) -> None:
+        self._rt_origin_wall = time.monotonic()
+        self._rt_origin_k = self.plant.k
+        if self._rt_timer is None:
+            self._rt_timer = self.create_timer(self.plant.period_s, self._wall_tick, clock=self._steady)
+        else:
+            self._rt_timer.reset()
+
+    def _controller_lost(self) -> None:
+        self.losses += 1
+        missing = [a for a in self.axes if not self._answered[a]]
+        self.get_logger().warning(
+            f"no command for t = {self.t_pub * 1e-9:.6f} s on {missing} within {self.lockstep_timeout_s} s: "
+            "controller lost, valves centred (0 A), free run at real-time pace")
+        for a in self.axes:
+            self._current[a] = 0.0
+            self._last_cmd_wall[a] = -math.inf
+        self.waiting_s += time.monotonic() - self._sample_wall
+        self.mode = "free_run"
+        self._start_wall_timer()
+
+    def _resume_lockstep(self) -> None:
+        self.get_logger().warning(f"complete commands for t = {self.t_pub * 1e-9:.6f} s: lockstep resumed")
+        self._rt_timer.cancel()
+        self.mode = "lockstep"
+
+    def _wall_tick(self) -> None:
+        if self.mode not in ("realtime", "free_run"):
+            return
+        target = self._rt_origin_k + int((time.monotonic() - self._rt_origin_wall) / self.plant.period_s)
+        steps = target - self.plant.k
+        if steps <= 0:
+            return
+        if steps > MAX_CATCHUP:
+            self.overruns += steps - MAX_CATCHUP
+            self._rt_origin_k -= steps - MAX_CATCHUP  # give up the lost periods, keep the pace
+            steps = MAX_CATCHUP
+        now = time.monotonic()
+        currents = {}
+        for a in self.axes:
+            st = self.stats[a]
+            if now - self._last_cmd_wall[a] > self.watchdog_timeout_s:
+                if not st.tripped:
+                    st.tripped = True
+                    st.trips += 1
+                    if self.mode == "realtime":
+                        self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
+                                                  "watchdog centres the valve (0 A)")
+                self._current[a] = 0.0
+            elif st.tripped:
+                st.tripped = False
+                self.get_logger().info(f"{a}: commands again, watchdog released")
+            currents[a] = self._current[a]
+        for _ in range(steps):
+            if self._step(currents):
+                self._finish()
+                return
+        self._publish_sample()
+
+    def _supervise(self) -> None:
+        if self.mode == "waiting":
+            if self._graph_ready():
+                if self._ready_since is None:
+                    self._ready_since = time.monotonic()
+                if time.monotonic() - self._ready_since >= self.start_delay_s:
+                    self._start()
+            else:
+                self._ready_since = None
+            return
+        if self.mode == "lockstep":
+            if time.monotonic() - self._sample_wall > self.lockstep_timeout_s:
+                self._controller_lost()
+        elif self.mode == "realtime":
+            now = time.monotonic()
+            if now - self._last_diag_wall >= DIAG_WALL_PERIOD_S:
+                self._last_diag_wall = now
+                self._publish_diagnostics()
+
+    def _finish(self) -> None:
+        if self._rt_timer is not None:
+            self._rt_timer.cancel()
+        prev = self.mode
+        self.mode = "ended"
+        wall = time.monotonic() - self.start_wall
+        self.get_logger().info(
+            f"scenario end: {self.plant.k} periods, t = {self.plant.t:.6f} s in {wall:.3f} s wall "
+            f"({self.plant.k / wall if wall > 0 else math.inf:.0f} periods/s, last mode {prev}), "
+            f"waiting {self.waiting_s:.3f} s, controller losses {self.losses}")
+        self._publish_diagnostics()
+        if self.exit_at_end:
+            for pub in self._all_publishers():
+                pub.wait_for_all_acked(Duration(seconds=5.0))
+            self.done = True
+
+    def _all_publishers(self):
+        out = [*self.pub_sensor.values(), *self.pub_pressure.values(), *self.pub_truth.values(),
+               self.pub_diag]
+        return out + ([self.pub_clock] if self.pub_clock is not None else [])
+
+    # --- diagnostics --------------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        p = self.plant
+        ns = self._stamp_ns() if self.mode != "realtime" else self.get_clock().now().nanoseconds
+        wall = time.monotonic() - self.start_wall if self.start_wall else 0.0
+        statuses = []
+        worst = "OK"
+        for a in self.axes:
+            st = self.stats[a]
+            level = "WARN" if (st.tripped or st.rejected or st.clamped) else "OK"
+            msg = ("watchdog: valve centred" if st.tripped
+                   else "bad commands seen" if level == "WARN" else "ok")
+            statuses.append(cv.diagnostic_status(
+                f"plant_node/{a}", f"drillarm/{a}", level, msg,
+                {"commands": st.commands, "rejected_nonfinite": st.rejected, "clamped": st.clamped,
+                 "late_commands": st.late, "watchdog_trips": st.trips, "watchdog_active": st.tripped,
+                 "applied_current_A": float(p.applied_current[a])}))
+            if level != "OK":
+                worst = "WARN"
+        if self.mode == "free_run":
+            worst, node_msg = "ERROR", "controller lost: free run with centred valves"
+        else:
+            node_msg = self.mode
+        statuses.append(cv.diagnostic_status(
+            "plant_node", "drillarm", worst, node_msg,
+            {"mode": self.mode, "clock_mode": self.clock_mode, "scenario": p.scenario.name,
+             "periods": p.k, "sim_time_s": p.t, "wall_s": wall, "waiting_time_s": self.waiting_s,
+             "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end}))
+        self.pub_diag.publish(cv.diagnostic_array(ns, statuses))
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = PlantNode()
+        except ParameterError as exc:
+            rclpy.logging.get_logger("plant_node").fatal(f"invalid parameters, not starting: {exc}")
+            return 2
+        from rclpy.experimental import EventsExecutor
+
+        ex = EventsExecutor()
+        ex.add_node(node)
+        # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
+        while rclpy.ok() and not node.done:
+            ex.spin_once(timeout_sec=0.1)
+        code = node.exit_code
+        ex.shutdown()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

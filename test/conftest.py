@@ -1,0 +1,61 @@
+"""Session-wide test settings and the fixtures of the ROS graph tests (see rosgraph.py).
+
+- ``ros_domain``: a ROS_DOMAIN_ID held exclusively for one test (pool from
+  DRILLARM_TEST_DOMAINS, else ROS_DOMAIN_ID, else a random id in 101..200).
+- ``graph``: an rclpy node in the test process on that domain.
+- ``start_node``: starts a node subprocess on that domain (``ros2 run`` semantics) and
+  stops it (SIGINT, then SIGKILL) at teardown; its log lands in the test's tmp_path and is
+  printed when the test fails.
+"""
+from __future__ import annotations
+
+import os
+
+import pytest
+import rosgraph
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.hookimpl(tryfirst=True, hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    rep = outcome.get_result()
+    setattr(item, "rep_" + rep.when, rep)
+
+
+@pytest.fixture
+def ros_domain():
+    with rosgraph.lease_domain() as lease:
+        yield lease.domain_id
+
+
+@pytest.fixture
+def graph(ros_domain):
+    g = rosgraph.Graph(ros_domain, name="pytest_graph")
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+@pytest.fixture
+def start_node(request, ros_domain, tmp_path):
+    procs: list[rosgraph.NodeProcess] = []
+
+    def start(package: str, name: str, params=None, params_files=(), node_name=None, tag: str | None = None,
+              **kw) -> rosgraph.NodeProcess:
+        tag = tag or f"{name}-{len(procs)}"
+        p = rosgraph.NodeProcess(package, name, ros_domain, params=params, params_files=params_files,
+                                 node_name=node_name, log_path=tmp_path / f"{tag}.log", **kw)
+        procs.append(p)
+        return p
+
+    yield start
+    for p in procs:
+        p.stop()
+    failed = getattr(request.node, "rep_call", None)
+    if failed is not None and failed.failed:
+        for p in procs:
+            print(f"\n----- {p.log_path.name} (exit {p.returncode}) -----\n{p.output()[-6000:]}")

@@ -1,0 +1,380 @@
+"""Helpers for tests that run real ROS 2 nodes over real DDS (no mocks).
+
+- :func:`lease_domain`: a ROS_DOMAIN_ID for one test, exclusive on this host (file lock),
+  taken from a pool: ``DRILLARM_TEST_DOMAINS`` ("10-19" or "10,12,14"), else the single
+  ``ROS_DOMAIN_ID`` of the environment, else one of 101..200. A fresh domain per test keeps
+  a killed node's stale DDS participant (it lingers until its lease expires) out of the next
+  test's graph; the least recently used free domain is handed out first.
+- :func:`ros_env`: environment for a node subprocess (domain, LOCALHOST discovery, unbuffered
+  logs).
+- :func:`executable`: ``<prefix>/lib/<pkg>/<exe>`` through the ament index, exactly what
+  ``ros2 run <pkg> <exe>`` runs.
+- :class:`NodeProcess`: a node as a real subprocess with ``--ros-args`` parameters; its
+  output goes to a log file (no pipe that can fill up); ``stop`` sends SIGINT, then SIGKILL.
+- :class:`Graph`: an rclpy context + node in the test process on the same domain, to
+  publish, collect messages, wait for endpoints and call parameter services.
+
+Timeouts are generous (loaded 2-core machines); nothing here asserts a wall-clock time.
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import random
+import re
+import signal
+import subprocess
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+LOCK_DIR = Path(tempfile.gettempdir()) / "drillarm-ros-domains"
+
+
+# --- domains ------------------------------------------------------------------------------
+def parse_domain_pool(spec: str) -> list[int]:
+    """'10-19' or '10,11,15' (or a mix) -> list of domain ids; ValueError for junk or ids > 232."""
+    out: list[int] = []
+    for part in spec.replace(" ", "").split(","):
+        if not part:
+            continue
+        m = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not m:
+            raise ValueError(f"bad domain pool entry {part!r} in {spec!r} (use '10-19' or '10,11')")
+        lo = int(m.group(1))
+        hi = int(m.group(2)) if m.group(2) else lo
+        if hi < lo:
+            raise ValueError(f"bad domain range {part!r}")
+        out.extend(range(lo, hi + 1))
+    bad = [d for d in out if not 0 <= d <= 232]
+    if bad or not out:
+        raise ValueError(f"domain pool {spec!r}: ids must be 0..232 (Fast DDS port range), "
+                         f"got {bad or 'none'}")
+    return out
+
+
+def default_domain_pool(environ: Mapping[str, str] | None = None) -> list[int]:
+    env = os.environ if environ is None else environ
+    if env.get("DRILLARM_TEST_DOMAINS"):
+        return parse_domain_pool(env["DRILLARM_TEST_DOMAINS"])
+    if env.get("ROS_DOMAIN_ID"):
+        return parse_domain_pool(env["ROS_DOMAIN_ID"])
+    return [random.randint(101, 200)]
+
+
+class DomainLease:
+    """An exclusively held ROS_DOMAIN_ID (flock on a file per id); release() or use as a context."""
+
+    def __init__(self, domain_id: int, fh):
+        self.domain_id = domain_id
+        self._fh = fh
+
+    def release(self) -> None:
+        if self._fh is not None:
+            try:
+                os.utime(self._fh.name)  # mark as recently used
+                fcntl.flock(self._fh, fcntl.LOCK_UN)
+            finally:
+                self._fh.close()
+                self._fh = None
+
+    def __enter__(self) -> DomainLease:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def lease_domain(pool: Sequence[int] | None = None, timeout_s: float = 300.0) -> DomainLease:
+    """Lock a free domain of ``pool`` (least recently used first); waits while all are busy."""
+    pool = list(pool) if pool is not None else default_domain_pool()
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        def age(d: int) -> float:
+            p = LOCK_DIR / f"{d}.lock"
+            return p.stat().st_mtime if p.exists() else 0.0
+        for d in sorted(pool, key=age):
+            fh = open(LOCK_DIR / f"{d}.lock", "a+")  # noqa: SIM115 (held by the lease)
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                fh.close()
+                continue
+            return DomainLease(d, fh)
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"no free ROS domain in {pool} after {timeout_s} s (locks in {LOCK_DIR})")
+        time.sleep(0.2)
+
+
+def ros_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str, str]:
+    """os.environ plus the settings every test node needs."""
+    env = dict(os.environ)
+    env.update({
+        "ROS_DOMAIN_ID": str(domain_id),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "PYTHONUNBUFFERED": "1",
+        "RCUTILS_LOGGING_BUFFERED_STREAM": "0",
+        "RCUTILS_COLORIZED_OUTPUT": "0",
+    })
+    env.pop("ROS_LOCALHOST_ONLY", None)  # deprecated; conflicts with the discovery range
+    if extra:
+        env.update(extra)
+    return env
+
+
+# --- executables and arguments -------------------------------------------------------------
+def executable(package: str, name: str) -> Path:
+    """``<prefix>/lib/<package>/<name>`` via ament_index_python (what ``ros2 run`` executes)."""
+    from ament_index_python.packages import get_package_prefix
+
+    path = Path(get_package_prefix(package)) / "lib" / package / name
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"{path} is missing or not executable")
+    return path
+
+
+def param_value(value: object) -> str:
+    """A Python value as ``-p name:=value`` text (YAML; strings quoted so 'on'/'1e3' stay strings)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(param_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        r = repr(value)
+        return r if any(c in r for c in ".einfa") else r + ".0"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, str):
+        return "'" + value.replace("'", "''") + "'"
+    raise TypeError(f"cannot pass {value!r} as a ROS parameter")
+
+
+def ros_args(params: Mapping[str, object] | None = None, params_files: Iterable[str | Path] = (),
+             node_name: str | None = None, log_level: str | None = None) -> list[str]:
+    args = ["--ros-args"]
+    if node_name:
+        args += ["-r", f"__node:={node_name}"]
+    if log_level:
+        args += ["--log-level", log_level]
+    for f in params_files:
+        args += ["--params-file", str(f)]
+    for k, v in (params or {}).items():
+        args += ["-p", f"{k}:={param_value(v)}"]
+    return args
+
+
+# --- node subprocess ------------------------------------------------------------------------
+class NodeProcess:
+    """A node started as ``ros2 run`` would start it, with output captured to ``log_path``."""
+
+    def __init__(self, package: str, name: str, domain_id: int, params: Mapping[str, object] | None = None,
+                 params_files: Iterable[str | Path] = (), log_path: str | Path | None = None,
+                 node_name: str | None = None, extra_args: Sequence[str] = (),
+                 env: Mapping[str, str] | None = None):
+        self.package, self.name = package, name
+        self.cmd = [str(executable(package, name)), *ros_args(params, params_files, node_name), *extra_args]
+        if log_path is None:
+            fd, log_path = tempfile.mkstemp(prefix=f"{name}-", suffix=".log")
+            os.close(fd)
+        self.log_path = Path(log_path)
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop/wait)
+        self.proc = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT,
+                                     env=ros_env(domain_id, env), start_new_session=True)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.poll()
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def output(self) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def wait_for_output(self, pattern: str, timeout_s: float = 60.0) -> re.Match | None:
+        """First match of the regex ``pattern`` in the output (None on timeout or exit without it)."""
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            m = rx.search(self.output())
+            if m or time.monotonic() > deadline:
+                return m
+            if not self.running():
+                return rx.search(self.output())
+            time.sleep(0.05)
+
+    def wait(self, timeout_s: float = 60.0) -> int | None:
+        """Exit code, or None if still running after ``timeout_s``."""
+        try:
+            rc = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+        self._log.close()
+        return rc
+
+    def stop(self, sigint_timeout_s: float = 15.0, kill_timeout_s: float = 10.0) -> int:
+        """SIGINT, wait; SIGKILL if it does not exit. Returns the exit code."""
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=sigint_timeout_s)
+            except subprocess.TimeoutExpired:
+                self.kill(kill_timeout_s)
+        self._log.close()
+        return self.proc.returncode
+
+    def kill(self, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)  # own session: takes any children too
+            except ProcessLookupError:
+                pass
+            self.proc.wait(timeout=timeout_s)
+        return self.proc.returncode
+
+    def __enter__(self) -> NodeProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+# --- the test process's own node ------------------------------------------------------------
+class Graph:
+    """rclpy context + node on ``domain_id`` in this process; spun on demand (no thread)."""
+
+    def __init__(self, domain_id: int, name: str = "test_graph", executor: str = "events"):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
+
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = (EventsExecutor(context=self.context) if executor == "events"
+                         else SingleThreadedExecutor(context=self.context))
+        self.executor.add_node(self.node)
+        self._lock = threading.Lock()
+
+    # publishing / collecting
+    def publisher(self, topic: str, msg_type: type, qos):
+        return self.node.create_publisher(msg_type, topic, qos)
+
+    def collect(self, topic: str, msg_type: type, qos, callback: Callable[[Any], None] | None = None) -> list:
+        """Subscribe; every message is appended to the returned list (then ``callback`` runs)."""
+        box: list = []
+
+        def cb(msg):
+            box.append(msg)
+            if callback is not None:
+                callback(msg)
+        self.node.create_subscription(msg_type, topic, cb, qos)
+        return box
+
+    def subscribe(self, topic: str, msg_type: type, qos, callback: Callable[[Any], None]):
+        return self.node.create_subscription(msg_type, topic, callback, qos)
+
+    # spinning
+    def spin_once(self, timeout_s: float = 0.01) -> None:
+        self.executor.spin_once(timeout_sec=timeout_s)
+
+    def spin_for(self, duration_s: float) -> None:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout_s: float = 60.0,
+                   alive: Sequence[NodeProcess] = ()) -> bool:
+        """Spin until ``predicate()`` is true (True) or timeout / a watched process exits (False)."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            if time.monotonic() > deadline or any(not p.running() for p in alive):
+                return predicate()
+            self.executor.spin_once(timeout_sec=0.02)
+        return True
+
+    # graph queries
+    def wait_for_publishers(self, topics: Iterable[str], count: int = 1, timeout_s: float = 60.0,
+                            alive: Sequence[NodeProcess] = ()) -> bool:
+        topics = list(topics)
+        return self.spin_until(lambda: all(self.node.count_publishers(t) >= count for t in topics),
+                               timeout_s, alive)
+
+    def wait_for_subscribers(self, topics: Iterable[str], count: int = 1, timeout_s: float = 60.0,
+                             alive: Sequence[NodeProcess] = ()) -> bool:
+        topics = list(topics)
+        return self.spin_until(lambda: all(self.node.count_subscribers(t) >= count for t in topics),
+                               timeout_s, alive)
+
+    def wait_for_matched(self, endpoints: Iterable[Any], count: int = 1, timeout_s: float = 60.0,
+                         alive: Sequence[NodeProcess] = ()) -> bool:
+        """Publishers (matched subscriptions) / subscriptions (matched publishers) of this node."""
+        eps = list(endpoints)
+
+        def matched(e) -> int:
+            if hasattr(e, "get_subscription_count"):
+                return e.get_subscription_count()
+            return e.get_publisher_count()
+        return self.spin_until(lambda: all(matched(e) >= count for e in eps), timeout_s, alive)
+
+    # parameters of another node
+    def set_parameters(self, node_name: str, values: Mapping[str, object], timeout_s: float = 30.0) -> list:
+        """SetParameters on ``node_name``; returns the SetParametersResult list (successful, reason)."""
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node_name)
+        if not self._wait_services(client, timeout_s):
+            raise TimeoutError(f"parameter services of {node_name} not available")
+        fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        if not self.spin_until(fut.done, timeout_s):
+            raise TimeoutError(f"set_parameters on {node_name} did not answer")
+        return list(fut.result().results)
+
+    def get_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
+        from rclpy.parameter import parameter_value_to_python
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node_name)
+        if not self._wait_services(client, timeout_s):
+            raise TimeoutError(f"parameter services of {node_name} not available")
+        fut = client.get_parameters(list(names))
+        if not self.spin_until(fut.done, timeout_s):
+            raise TimeoutError(f"get_parameters on {node_name} did not answer")
+        return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values, strict=True)}
+
+    def _wait_services(self, client, timeout_s: float) -> bool:
+        return self.spin_until(client.services_are_ready, timeout_s)
+
+    def close(self) -> None:
+        try:
+            self.executor.shutdown()
+        except Exception:  # noqa: BLE001 - best effort at teardown
+            pass
+        try:
+            self.node.destroy_node()
+        finally:
+            if self.context.ok():
+                self.context.shutdown()
+
+    def __enter__(self) -> Graph:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
