@@ -168,6 +168,18 @@ def test_definitions_have_rosbag2_layout():
             "builtin_interfaces/msg/Time"} <= set(parsed)
 
 
+def test_reader_qos_keeps_every_matching_policy_of_the_contract():
+    from drillarm_bringup.recorder_node import reader_qos
+    for kind in ("sensor", "clock", "diagnostics"):
+        c = qos.for_kind(kind)
+        r = reader_qos(c, 10000)
+        for attr in ("history", "reliability", "durability", "deadline", "lifespan", "liveliness",
+                     "liveliness_lease_duration", "avoid_ros_namespace_conventions"):
+            assert getattr(r, attr) == getattr(c, attr), attr
+        assert r.depth == 10000
+        assert reader_qos(c, 1).depth == c.depth  # never shallower than the publishers' queue
+
+
 def test_truncated_file_reads_a_prefix(tmp_path):
     """A killed writer's file cut anywhere: the readable part is a prefix of what was written."""
     w = BagWriter(tmp_path / "b", chunk_size=2048)

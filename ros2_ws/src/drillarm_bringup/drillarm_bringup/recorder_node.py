@@ -4,11 +4,12 @@
         -p axes:="['slew','pitch']" -p scenario:=paper_slew -p controller:=pltv_mpc -p mode:=lockstep
 
 Subscribes to ``drillarm_msgs_py.topics.all_topics(axes)`` (the per-axis topics, ``/clock``
-and ``/diagnostics``) with the contract's QoS (``drillarm_msgs_py.qos.for_kind``) as *raw*
-subscriptions: the serialized CDR bytes go into the bag as received. Per message the only
-Python work is one ``time.time_ns()``, a peek at the 8-byte stamp that every drillarm type
-starts with (``header.stamp`` / ``clock``, right after the 4-byte CDR encapsulation header)
-and the append to the current MCAP chunk.
+and ``/diagnostics``) with the contract's QoS (``drillarm_msgs_py.qos.for_kind``; only the
+reader queue is deeper, ``history_depth``, see ``reader_qos``) as *raw* subscriptions: the
+serialized CDR bytes go into the bag as received. Per message the only Python work is one
+``time.time_ns()``, a peek at the 8-byte stamp that every drillarm type starts with
+(``header.stamp`` / ``clock``, right after the 4-byte CDR encapsulation header) and the
+append to the current MCAP chunk.
 
 Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
 - ``log_time`` = wall-clock receive time (ns since the Unix epoch, taken when the executor
@@ -72,6 +73,8 @@ class RecorderParams:
     """Wall-clock period in s of the recorder's /diagnostics status."""
     compression: str = "none"
     """MCAP chunk compression: none | zstd | lz4."""
+    history_depth: int = 10000
+    """Depth of the recorder's reader queues, messages per topic (see ``reader_qos``)."""
 
     def validate(self) -> None:
         for a in self.axes:
@@ -82,6 +85,8 @@ class RecorderParams:
             raise ValueError(f"period_s must be >= 0, got {self.period_s}")
         if self.chunk_size_kib <= 0 or self.flush_period_s <= 0 or self.diagnostics_period_s <= 0:
             raise ValueError("chunk_size_kib, flush_period_s and diagnostics_period_s must be positive")
+        if self.history_depth < 1:
+            raise ValueError(f"history_depth must be >= 1, got {self.history_depth}")
         if "/" in self.name or self.name in (".", ".."):
             raise ValueError(f"name must be a plain folder name, got {self.name!r}")
 
@@ -118,6 +123,22 @@ class RecorderStats:
         gaps = sum(s.gaps(period_ns) for s in self.topics.values())
         late = sum(s.late for s in self.topics.values())
         return n, gaps, late
+
+
+def reader_qos(contract, depth: int):
+    """The contract's QoS (``drillarm_msgs_py.qos``: reliability, durability, history kind,
+    deadline, liveliness - every policy that decides whether endpoints match) with a deeper
+    reader queue. Depth is local to the reader and plays no part in matching; a reliable
+    reader acknowledges a sample once it is in its queue, so with ``depth`` = 10000 (10 s at
+    1 kHz) a recorder that gets no CPU for a while (2 cores shared with plant and controller
+    in a lockstep run faster than real time) buffers instead of overwriting samples."""
+    from rclpy.qos import QoSProfile
+
+    return QoSProfile(history=contract.history, depth=max(int(depth), contract.depth),
+                      reliability=contract.reliability, durability=contract.durability,
+                      deadline=contract.deadline, lifespan=contract.lifespan, liveliness=contract.liveliness,
+                      liveliness_lease_duration=contract.liveliness_lease_duration,
+                      avoid_ros_namespace_conventions=contract.avoid_ros_namespace_conventions)
 
 
 def make_callback(write, channel_id: int, st: TopicStats):
@@ -184,13 +205,13 @@ class Recorder:
         self.subs = []
         for name in topics.all_topics(params.axes):
             kind = types.kind_of(name)
-            profile = qos.for_kind(kind)
+            profile = qos.for_kind(kind)  # what the publishers offer (contract), recorded in the bag
             cid = self.bag.add_topic(name, types.TYPE_NAMES[kind], [profile])
             st = TopicStats(name, periodic=kind != "diagnostics")
             self.stats.topics[name] = st
             self.subs.append(node.create_subscription(types.MESSAGE_TYPES[kind], name,
                                                       make_callback(self.bag.write, cid, st),
-                                                      profile, raw=True))
+                                                      reader_qos(profile, params.history_depth), raw=True))
         self.diag_pub = node.create_publisher(types.MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
