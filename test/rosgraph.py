@@ -378,3 +378,15 @@ class Graph:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+# --- diagnostics ------------------------------------------------------------------------------
+def diagnostic_statuses(arrays: Iterable[Any], name: str) -> list[tuple[int, str, dict[str, str]]]:
+    """(level, message, values) of each status named ``name`` in DiagnosticArray messages, in order."""
+    out = []
+    for arr in arrays:
+        for st in arr.status:
+            if st.name == name:
+                level = st.level if isinstance(st.level, int) else int.from_bytes(st.level, "little")
+                out.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+    return out

@@ -32,7 +32,7 @@ Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeata
 
 Real-time protocol (``clock_mode: realtime``): a wall-clock timer at ``period_s``; each
 tick steps the plant up to wall time (at most ``MAX_CATCHUP`` periods, the rest counted as
-overruns) with the latest command held (ZOH), then publishes the samples. Stamps are wall
+overruns) with the latest command held (ZOH), publishing each period's samples. Stamps are wall
 time ``t0_wall + t_k`` (t0_wall = system time at the start), so t_k = stamp - first stamp.
 The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
 
@@ -240,6 +240,7 @@ class PlantNode(Node):
         except (ValueError, TypeError) as exc:
             raise ParameterError(str(exc)) from None
         self.duration_s = dur if dur > 0 else sc.duration_s
+        self._progress_every = max(1, int(round(1.0 / self.plant.period_s)))
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
@@ -335,6 +336,9 @@ class PlantNode(Node):
         k = self.plant.k
         if k % DIAG_EVERY_PERIODS == 0 and self.mode != "realtime":
             self._publish_diagnostics()
+        if k % self._progress_every == 0:
+            # One line per simulated second: the launcher's progress bar reads it from the log.
+            self.get_logger().info(f"sim_time={self.plant.t:.3f} s")
         return k >= self.n_end
 
     # --- commands -----------------------------------------------------------------------------
@@ -446,11 +450,11 @@ class PlantNode(Node):
                 st.tripped = False
                 self.get_logger().info(f"{a}: commands again, watchdog released")
             currents[a] = self._current[a]
-        for _ in range(steps):
+        for _ in range(steps):  # every period's sample is published (recorders want them all)
             if self._step(currents):
                 self._finish()
                 return
-        self._publish_sample()
+            self._publish_sample()
 
     def _supervise(self) -> None:
         if self.mode == "waiting":

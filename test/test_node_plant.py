@@ -1,0 +1,229 @@
+"""plant_node over real DDS: a real node subprocess (ros2 run semantics) and an rclpy node in
+the test process that plays the controller. No mocks.
+
+Physics asserted: a positive valve current opens P->A (SPEC 2.1), so the slew gear angle
+and the pitch stroke increase, and a negative one reverses them; lockstep is bit-for-bit
+repeatable for a seed (noise and all); bad commands never reach the valve.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import rosgraph
+from drillarm_msgs_py import conversions as cv
+from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.types import MESSAGE_TYPES
+
+pytestmark = pytest.mark.timeout(600)
+
+PERIOD_NS = 1_000_000
+U_MAX = 0.020
+
+
+class Responder:
+    """Plays the controller in lockstep: answers every sensor sample stamped t_k with
+    ``policy(axis, k)`` stamped t_k, and records what the plant publishes."""
+
+    def __init__(self, g: rosgraph.Graph, axes, policy):
+        self.g, self.axes, self.policy = g, tuple(axes), policy
+        self.sensor = {a: [] for a in self.axes}
+        self.pressure = {a: [] for a in self.axes}
+        self.truth = {a: [] for a in self.axes}
+        self.sent = {a: [] for a in self.axes}
+        self.diag = g.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+        self.clock = g.collect(topics.CLOCK, MESSAGE_TYPES["clock"], qos.CLOCK)
+        self.pub = {}
+        for a in self.axes:
+            self.pub[a] = g.publisher(topics.valve_current(a), MESSAGE_TYPES["valve_current"], qos.LOOP)
+            g.subscribe(topics.sensor(a), MESSAGE_TYPES["sensor"], qos.LOOP,
+                        lambda m, a=a: self._on_sensor(a, m))
+            g.subscribe(topics.pressure(a), MESSAGE_TYPES["pressure"], qos.LOOP,
+                        lambda m, a=a: self.pressure[a].append((cv.stamp_to_ns(m.header.stamp),
+                                                                *cv.pressure_values(m))))
+            g.subscribe(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP,
+                        lambda m, a=a: self.truth[a].append((cv.stamp_to_ns(m.header.stamp),
+                                                             cv.named_vector_values(m))))
+
+    def _on_sensor(self, a, m):
+        ns = cv.stamp_to_ns(m.header.stamp)
+        self.sensor[a].append((ns, cv.sensor_value(m)))
+        u = self.policy(a, ns // PERIOD_NS)
+        if u is None:
+            return
+        pub = self.pub[a]
+        end = time.monotonic() + 5.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:  # first answer must arrive
+            time.sleep(0.002)
+        pub.publish(cv.valve_current_msg(a, ns, u))
+        self.sent[a].append((ns, u))
+
+
+def plant_params(**kw):
+    base = {"scenario": "bolt_pattern", "clock_mode": "lockstep", "duration_s": 0.3, "exit_at_end": True,
+            "lockstep_timeout_s": 20.0, "wait_for_subscribers": 1, "start_delay_s": 0.5}
+    base.update(kw)
+    return base
+
+
+def run_lockstep(start_node, graph, policy, axes=("slew", "pitch"), tag="plant", **params) -> Responder:
+    r = Responder(graph, axes, policy)
+    p = start_node("drillarm_plant", "plant_node", plant_params(**params), tag=tag)
+    n = int(round(plant_params(**params)["duration_s"] / 1e-3))
+    assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
+    graph.spin_for(0.3)
+    assert p.returncode == 0, p.output()
+    for a in axes:
+        assert len(r.truth[a]) == n, f"{a}: {len(r.truth[a])} ground-truth samples, expected {n}"
+        assert [ns for ns, _ in r.sensor[a]] == [k * PERIOD_NS for k in range(n)]
+    return r
+
+
+def step_policy(a, k):
+    """+5 mA for 150 periods, then -5 mA (well beyond the dead zone, below u_max)."""
+    return 0.005 if k < 150 else -0.005
+
+
+def test_lockstep_direction_and_bit_for_bit_repeatable(start_node, ros_domain):
+    runs = {}
+    for tag, seed in (("run1", 7), ("run2", 7), ("run3", 8)):
+        # a fresh test node per run, so the next plant waits for *its* subscriptions
+        with rosgraph.Graph(ros_domain, name=f"pytest_{tag}") as g:
+            runs[tag] = run_lockstep(start_node, g, step_policy, tag=tag, seed=seed)
+    r1 = runs["run1"]
+    for a in r1.axes:
+        pos = [v["position"] for _, v in r1.truth[a]]
+        y0, y_up, y_end = pos[0], pos[150], pos[-1]
+        # positive current -> positive motion (gear angle up, cylinder extends), negative reverses it
+        assert y_up - y0 > 1e-4, f"{a}: +5 mA moved {y_up - y0:.3g}"
+        assert y_end < y_up - 1e-4, f"{a}: -5 mA did not reverse ({y_up:.6g} -> {y_end:.6g})"
+        # the sensor sees it too (bolt_pattern: quantised, noisy sensors)
+        meas = [v for _, v in r1.sensor[a]]
+        assert meas[150] - meas[0] > 1e-4
+        applied = [v["applied_current"] for _, v in r1.truth[a]]
+        assert applied[1:151] == [0.005] * 150 and applied[151:] == [-0.005] * (len(applied) - 151)
+    # /clock: one tick per sample, t_k = k Ts from 0
+    assert [cv.stamp_to_ns(c.clock) for c in r1.clock] == [k * PERIOD_NS for k in range(300)]
+    # same seed: identical streams (noise included); another seed: other noise
+    r2, r3 = runs["run2"], runs["run3"]
+    for a in r1.axes:
+        assert r2.sensor[a] == r1.sensor[a]
+        assert r2.pressure[a] == r1.pressure[a]
+        assert r2.truth[a] == r1.truth[a]
+        assert r3.sensor[a] != r1.sensor[a]
+
+
+def test_lockstep_rejects_nan_and_clamps(start_node, graph):
+    def policy(a, k):
+        if a == "slew" and k % 10 == 5:
+            return math.nan
+        if a == "slew" and k % 10 == 7:
+            return math.inf
+        if a == "pitch" and k % 25 == 3:
+            return 0.05           # 2.5 u_max
+        return 0.004 if a == "slew" else -0.004
+    r = run_lockstep(start_node, graph, policy, duration_s=0.2)
+    n = 200
+    final = rosgraph.diagnostic_statuses(r.diag, "plant_node/slew")[-1][2]
+    assert int(final["rejected_nonfinite"]) == sum(1 for k in range(n) if k % 10 in (5, 7))
+    assert int(final["clamped"]) == 0
+    final_p = rosgraph.diagnostic_statuses(r.diag, "plant_node/pitch")[-1][2]
+    assert int(final_p["clamped"]) == sum(1 for k in range(n) if k % 25 == 3)
+    assert int(final_p["rejected_nonfinite"]) == 0
+    # ground truth at t_(k+1) carries the current applied over [t_k, t_(k+1)]
+    slew_applied = [v["applied_current"] for _, v in r.truth["slew"]][1:]
+    assert all(math.isfinite(u) for u in slew_applied)
+    assert slew_applied == [0.004] * (n - 1)   # a bad command keeps the last valid current
+    pitch_applied = [v["applied_current"] for _, v in r.truth["pitch"]][1:]
+    assert pitch_applied == [U_MAX if k % 25 == 3 else -0.004 for k in range(n - 1)]
+    node = rosgraph.diagnostic_statuses(r.diag, "plant_node")[-1][2]
+    assert node["periods"] == str(n) and node["controller_losses"] == "0"
+
+
+def test_lockstep_controller_lost_centres_valve_and_free_runs(start_node, graph):
+    # answers the first 100 samples with +5 mA, then goes silent
+    r = Responder(graph, ("slew",), lambda a, k: 0.005 if k < 100 else None)
+    p = start_node("drillarm_plant", "plant_node",
+                   plant_params(scenario="step_slew", duration_s=0.8, lockstep_timeout_s=0.5))
+    assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
+    graph.spin_for(0.3)
+    assert p.returncode == 0
+    assert "controller lost" in p.output()
+    truth = r.truth["slew"]
+    assert len(truth) == 800 and [ns for ns, _ in truth] == [k * PERIOD_NS for k in range(800)]
+    applied = [v["applied_current"] for _, v in truth]
+    assert applied[1:101] == [0.005] * 100
+    assert applied[101:] == [0.0] * 699          # valve centred after the loss
+    vel = [v["velocity"] for _, v in truth]
+    assert vel[100] > 0 and abs(vel[-1]) < 0.1 * vel[100]   # the arm stops in free run
+    node = rosgraph.diagnostic_statuses(r.diag, "plant_node")[-1][2]
+    assert node["controller_losses"] == "1" and node["mode"] == "ended"
+    assert any(lv == 2 and msg.startswith("controller lost") for lv, msg, _ in
+               rosgraph.diagnostic_statuses(r.diag, "plant_node"))
+
+
+def test_realtime_watchdog_centres_valve(start_node, graph):
+    pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
+    truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
+    graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
+    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+    p = start_node("drillarm_plant", "plant_node",
+                   {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.05,
+                    "start_delay_s": 0.2})
+    sending = {"on": True}
+
+    def send():
+        if sending["on"]:
+            pub.publish(cv.valve_current_msg("slew", graph.node.get_clock().now().nanoseconds, 0.003))
+    graph.node.create_timer(0.005, send)
+    applied = lambda: [cv.named_vector_values(m)["applied_current"] for m in truth]  # noqa: E731
+    assert graph.spin_until(lambda: applied().count(0.003) > 200, 120, alive=[p]), "commands never applied"
+    sending["on"] = False
+    n_stop = len(truth)
+    assert graph.spin_until(lambda: len(truth) > n_stop + 200 and applied()[-1] == 0.0, 120, alive=[p])
+    after = applied()[n_stop:]
+    first_zero = after.index(0.0)
+    assert all(u == 0.0 for u in after[first_zero:]), "valve must stay centred without commands"
+    assert graph.spin_until(lambda: int(rosgraph.diagnostic_statuses(diag, "plant_node/slew")[-1][2]
+                                        ["watchdog_trips"]) >= 1, 30)
+    assert "watchdog centres the valve" in p.output()
+    # commands again: the watchdog releases and the current is applied again
+    sending["on"] = True
+    n_resume = len(truth)
+    assert graph.spin_until(lambda: 0.003 in applied()[n_resume:], 60, alive=[p])
+    stamps = [cv.stamp_to_ns(m.header.stamp) for m in truth]
+    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert all((s - stamps[0]) % PERIOD_NS == 0 for s in stamps)  # t0_wall + t_k
+
+
+@pytest.mark.parametrize("params, reason", [
+    ({"scenario": "no_such_scenario"}, r"unknown scenario 'no_such_scenario'"),
+    ({"clock_mode": "fast"}, r"clock_mode must be one of"),
+    ({"period_s": -0.001}, r"period_s.*out of range"),
+    ({"plant.u_dz": 0.5}, r"u_dz must be < u_max"),
+    ({"sensors.dropout_probability": 2.0}, r"dropout_probability.*out of range"),
+    ({"watchdog_timeout_s": 0.0}, r"watchdog_timeout_s.*out of range"),
+])
+def test_invalid_parameters_refused_at_start(start_node, params, reason):
+    p = start_node("drillarm_plant", "plant_node", params)
+    assert p.wait(120) == 2, p.output()
+    assert p.wait_for_output(r"invalid parameters, not starting: .*" + reason, 5), p.output()
+
+
+def test_invalid_parameter_refused_at_runtime(start_node, graph):
+    # never starts (waits for 5 subscribers): only the parameter interface is exercised
+    p = start_node("drillarm_plant", "plant_node", {"scenario": "step_slew", "wait_for_subscribers": 5})
+    assert p.wait_for_output(r"waiting for 5 subscriber", 120), p.output()
+    res = graph.set_parameters("/plant_node", {"watchdog_timeout_s": -1.0})
+    assert not res[0].successful and "watchdog_timeout_s" in res[0].reason
+    res = graph.set_parameters("/plant_node", {"lockstep_timeout_s": math.nan})
+    assert not res[0].successful
+    res = graph.set_parameters("/plant_node", {"scenario": "paper_pitch"})
+    assert not res[0].successful and "read-only" in res[0].reason
+    assert graph.get_parameters("/plant_node", ["watchdog_timeout_s", "lockstep_timeout_s", "scenario"]) == \
+        {"watchdog_timeout_s": 0.05, "lockstep_timeout_s": 1.0, "scenario": "step_slew"}
+    res = graph.set_parameters("/plant_node", {"watchdog_timeout_s": 0.2})
+    assert res[0].successful
+    assert graph.get_parameters("/plant_node", ["watchdog_timeout_s"])["watchdog_timeout_s"] == 0.2
+    assert p.running()
