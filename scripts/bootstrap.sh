@@ -2,6 +2,8 @@
 # Bootstrap a fresh machine: .venv with CPython 3.12, pinned deps, colcon build.
 # Sourced by run.sh and test.sh. Idempotent: when requirements.txt and ros2_ws/src are
 # unchanged since the last run it only sources the environment (well under 5 s).
+# Sourced: remember the caller's shell options and restore them at the end.
+_drillarm_saved_opts="$(set +o)"
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="$ROOT/.venv"
@@ -84,12 +86,20 @@ activate() {
   # shellcheck disable=SC1091
   source "$ROOT/ros2_ws/install/setup.bash"
   set -u
+  # The ROS wheels install their share/ (message definitions, ament index) into the venv.
+  case ":${AMENT_PREFIX_PATH:-}:" in *":$VENV:"*) ;; *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VENV";; esac
   export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
   export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
-  export PYTHONDONTWRITEBYTECODE="${PYTHONDONTWRITEBYTECODE:-}"
   export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$VENV/.numba_cache}"
 }
 
+# One bootstrap at a time per checkout (parallel shells/tests must not race colcon).
+exec {_drillarm_lock_fd}>"$ROOT/.bootstrap.lock"
+flock "$_drillarm_lock_fd"
 ensure_venv
 ensure_build
+flock -u "$_drillarm_lock_fd"
+exec {_drillarm_lock_fd}>&-
 activate
+eval "$_drillarm_saved_opts"
+unset _drillarm_saved_opts
