@@ -26,6 +26,12 @@ def runs():
 
 
 @pytest.fixture(scope="module")
+def bolt():
+    """The field case (SPEC 5): plant off nominal, sensor resolution and noise on."""
+    return simulate("bolt_pattern", "pltv_mpc")
+
+
+@pytest.fixture(scope="module")
 def baselines():
     # the baselines are cheap (no QP): full 40 s runs
     return {(cfg, sc): simulate(sc, cfg)
@@ -50,28 +56,32 @@ def test_pltv_mpc_accuracy_and_limits(runs, sc, bound):
     assert np.array_equal(tr.u, tr.u_applied)
 
 
-def test_no_hunting_in_quiet_holds(runs):
-    """SPEC 4.2a: last 5 s of every hold without a time-varying load: p-p < 50 urad / 20 um."""
+def _hold_pp(tr):
+    out = []
+    for (t0, t1) in hold_windows(tr):
+        sel = (tr.t >= t0) & (tr.t <= t1)
+        out.append(((t0, t1), float(np.ptp(tr.y[sel]))))
+    return out
+
+
+def test_no_hunting_in_any_hold(runs):
+    """SPEC 4.2a: last 5 s of every hold: p-p < 50 urad / 20 um, the holds under the sine loads
+    included (paper_pitch: 500 N at 1 Hz from 30 s exceeds the stiction margin F_s = 450 N)."""
     for sc, limit in (("paper_slew", 50e-6), ("paper_pitch", 20e-6)):
         tr = runs[("pltv_mpc", sc)].axes[_axis(sc)]
-        windows = hold_windows(tr)
-        assert len(windows) == 2
-        for (t0, t1) in windows:
-            sel = (tr.t >= t0) & (tr.t <= t1)
-            sine_on = np.ptp(tr.load[sel]) > 0
-            pp = np.ptp(tr.y[sel])
-            if not sine_on or sc == "paper_slew":
-                assert pp < limit, f"{sc} hold [{t0}, {t1}] p-p {pp:.3g}"
+        holds = _hold_pp(tr)
+        assert len(holds) == 2
+        for (t0, t1), pp in holds:
+            assert pp < limit, f"{sc} hold [{t0}, {t1}] p-p {pp:.3g}"
 
 
-@pytest.mark.xfail(reason="pitch hold under the 500 N / 1 Hz sine load: the load exceeds the stiction "
-                          "margin and is unobservable while the piston sticks; slips of ~10 um ratchet "
-                          "(p-p ~9e-5 m); known open problem, see the report", strict=True)
-def test_pitch_hold_under_sine_load_below_20um(runs):
-    tr = runs[("pltv_mpc", "paper_pitch")].axes["pitch"]
-    t0, t1 = hold_windows(tr)[-1]
-    sel = (tr.t >= t0) & (tr.t <= t1)
-    assert np.ptp(tr.y[sel]) < 20e-6
+def test_sine_load_hold_needs_the_stiction_model(runs):
+    """The pitch hold under the 500 N sine load keeps still only because slips re-centre the
+    force target with the friction model's breakaway force; the same controller with the
+    friction model off ('nofric') lets the load ratchet the stuck piston (standstill.py)."""
+    pp = {cfg: _hold_pp(runs[(cfg, "paper_pitch")].axes["pitch"])[-1][1]
+          for cfg in ("pltv_mpc", "pltv_mpc_nofric")}
+    assert pp["pltv_mpc"] < 20e-6 < pp["pltv_mpc_nofric"], pp
 
 
 _MOVE_WITH_LOAD = """
@@ -109,16 +119,35 @@ def test_eso_disturbance_follows_a_load_step_while_moving(tmp_path):
     assert np.all(np.abs(tr.z[settled, 3] - d) < 0.01 * abs(d))
 
 
-def test_friction_compensation_not_worse_than_without(runs):
-    """Reported ratios MEAE(on)/MEAE(off); on this plant the gain is small (see report)."""
+def test_friction_compensation_beats_no_friction_compensation(runs):
+    """MEAE(on) < MEAE(off) on both axes ('nofric' = the same controller, friction model off)."""
     ratios = {}
     for sc in ("paper_slew", "paper_pitch"):
         on = runs[("pltv_mpc", sc)].axes[_axis(sc)].metrics["MEAE"]
         off = runs[("pltv_mpc_nofric", sc)].axes[_axis(sc)].metrics["MEAE"]
         ratios[sc] = on / off
     print("MEAE ratio friction on/off:", ratios)
+    assert ratios["paper_slew"] < 1.0
     assert ratios["paper_pitch"] < 1.0
-    assert ratios["paper_slew"] < 1.01
+
+
+def test_bolt_pattern_field_case_is_stable(bolt):
+    """Off-nominal plant (J_t +20 %, beta_e -15 %, friction +30 %, dead zone +50 %) with sensor
+    resolution and noise: PLTV-MPC stays stable on both axes (status ok, limits kept, error
+    bounded by a small fraction of the travel, settled at the end, no hunting in the dwells)."""
+    sc = load_scenario("bolt_pattern")
+    for axis, settle, limit in (("slew", 1e-4, 50e-6), ("pitch", 5e-5, 20e-6)):
+        tr = bolt.axes[axis]
+        travel = max(sc.axes[axis].targets) - min(sc.axes[axis].targets)
+        assert tr.status == "ok", axis
+        assert tr.fallbacks <= 0.001 * tr.t.size, axis
+        assert np.all(np.isfinite(tr.u)) and np.max(np.abs(tr.u)) <= U_MAX * (1 + 1e-12)
+        assert np.max(np.abs(np.diff(tr.u))) <= DU_MAX * (1 + 1e-9)
+        err = np.abs(tr.r - tr.y)
+        assert np.max(err) < 0.1 * travel, axis
+        assert np.max(err[tr.t > tr.t[-1] - 1.0]) < settle, axis
+        for (t0, t1), pp in _hold_pp(tr):
+            assert pp < limit, f"bolt {axis} hold [{t0}, {t1}] p-p {pp:.3g}"
 
 
 @pytest.mark.parametrize("cfg", ["pid", "adrc"])

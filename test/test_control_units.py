@@ -320,3 +320,95 @@ def test_bad_reference_refused_before_state_changes():
     with pytest.raises(ValueError, match="non-finite"):
         c.step(0.5, 3.5e6, 3.5e6, np.full(c.preview + 1, np.nan))
     assert c.diagnostics["z"] == z_before
+
+
+# --- standstill supervision (SPEC 4.2a) --------------------------------------------------------
+def test_noise_estimator_measures_white_noise_and_ignores_a_slip():
+    from drillarm_control.standstill import NoiseEstimator
+
+    rng = np.random.default_rng(3)
+    est = NoiseEstimator()
+    sigma = 1e-6
+    for y in 0.05 + sigma * rng.standard_normal(3000):
+        est.update(float(y))
+    assert est.sigma == pytest.approx(sigma, rel=0.2)
+    quiet = NoiseEstimator()
+    for k in range(3000):                       # ideal sensor: stuck, then a 30 um slip, stuck again
+        quiet.update(0.05 + (30e-6 if k >= 1500 else 0.0) + (k - 1500) * 6e-6 * (1495 <= k < 1500))
+    assert quiet.sigma < 1e-8
+
+
+def _supervisor(stiction=450.0, **kw):
+    from drillarm_control.standstill import StandstillParams, StandstillSupervisor
+
+    return StandstillSupervisor(StandstillParams(**kw), build_model("pitch"), stiction, TS)
+
+
+def _settle_in_hold(sup, y=0.06, f_h=2500.0, r=0.06, n=10):
+    ref = np.full(n + 1, r)
+    for _ in range(60):
+        sup.observe(y, f_h)
+        sup.update(ref, n, y, 0.0)
+    assert sup.holding
+    return ref
+
+
+@pytest.mark.parametrize("stiction", [450.0, 0.0])
+def test_slip_re_centres_the_force_target_on_the_revealed_load(stiction):
+    """At breakaway F_h - F_L = s F_s (SPEC 2.2): a slip sets F* = F_h - s (1 + lead) F_s; with
+    the friction model off (F_s = 0) the target stays at the pre-slip force."""
+    sup = _supervisor(stiction, nudge_tol=0.0)
+    ref = _settle_in_hold(sup)
+    f_before = sup.f_filt
+    sup.observe(0.06 - 3e-6, 2500.0)            # the piston slips down: the load rose above F_h + F_s
+    sup.update(ref, 10, 0.06 - 3e-6, 0.0)
+    assert sup.slips == 1 and sup.holding
+    assert sup.f_target == pytest.approx(f_before + (1 + sup.p.slip_lead) * stiction)
+
+
+def test_stuck_detection_is_noise_aware():
+    rng = np.random.default_rng(5)
+    sup = _supervisor()
+    stuck = []
+    for _ in range(4000):
+        y = 0.06 + 1e-6 * rng.standard_normal()
+        stuck.append(sup.observe(y, 2500.0))
+    assert np.mean(stuck[1000:]) > 0.95           # a still axis seen through 1 um noise is stuck
+    moving = [sup.observe(0.06 + 5e-3 * k * TS + 1e-6 * rng.standard_normal(), 2500.0) for k in range(500)]
+    assert not any(moving[10:])                   # 5 mm/s is motion, not noise
+
+
+def test_hold_nudges_an_offset_towards_the_target():
+    sup = _supervisor()
+    ref = _settle_in_hold(sup, y=0.06, r=0.06 + 8e-6)
+    f0 = sup.f_target
+    for _ in range(30):
+        sup.observe(0.06, 2500.0)
+        sup.update(ref, 10, 0.06, 0.0)
+    assert sup.nudging and sup.f_target > f0      # ramps the force up, towards breakaway upwards
+    ctrl_off = _supervisor(0.0)                   # without the stiction model: no nudging
+    _settle_in_hold(ctrl_off, y=0.06, r=0.06 + 8e-6)
+    assert not ctrl_off.nudging
+
+
+@pytest.mark.parametrize("field, value", [("force_tau", 0.0), ("slip_lead", 1.5), ("nudge_max", -1),
+                                          ("noise_k", -2.0), ("exit_window", 1e-7)])
+def test_standstill_params_refused_with_reason(field, value):
+    with pytest.raises(ValueError, match=field):
+        parse_config({"kind": "eso_mpc", "pitch": {"standstill": {field: value}}})
+
+
+def test_force_hold_keeps_the_valve_law_inside_limits():
+    """In hold the current comes from the force law, still clamped and rate-limited."""
+    c = make_controller("pitch", "pltv_mpc")
+    p1, p2 = equilibrium_pressures("pitch")
+    c.reset(0.06, p1, p2)
+    ref = np.full(c.preview + 1, 0.06)
+    i_prev = 0.0
+    for k in range(200):
+        dp = 2e5 if k > 100 else 0.0             # a sudden force error of ~770 N
+        i = c.step(0.06, p1 - dp, p2, ref)
+        assert abs(i) <= 0.02 and abs(i - i_prev) <= 0.005 + 1e-12
+        i_prev = i
+    assert c.diagnostics["holding"] and c.diagnostics["qp_status"] == "hold"
+    assert i > 0                                  # pumps oil into chamber 1 to restore the force

@@ -35,12 +35,13 @@ from .base import check_axis
 from .deadzone import MODES as DZ_MODES
 from .deadzone import DeadZoneCompensator
 from .eso import ModelESO
-from .eso_mpc import EsoMpcController, StandstillParams
+from .eso_mpc import EsoMpcController
 from .friction_ff import MODES as FRICTION_MODES
 from .friction_ff import FrictionFeedforward
 from .ltv_mpc import LTVMPC, MPCParams
 from .model import build_model
 from .pid import PIDController, PIDParams
+from .standstill import StandstillParams
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 KINDS: tuple[str, ...] = ("eso_mpc", "pid", "adrc")

@@ -9,8 +9,9 @@
 # Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
 # deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
 # law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
-# Standstill supervision is only needed on the pitch axis (the worm-geared slew settles
-# without it: hold peak-to-peak ~1e-5 rad).
+# Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
+# the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
+# target with the friction model's breakaway force F_s, small offsets are nudged away.
 # ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
 /**:
   ros__parameters:
@@ -22,11 +23,10 @@
       eso: {w0: 100.0}
       friction: {mode: "off", eps: 2.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: false}
+      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
     pitch:
       mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
       friction: {mode: "off", eps: 1.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: true, window: 1.5e-5, exit_window: 4.0e-5, velocity: 1.0e-3, settle_periods: 20,
-                   stuck_tol: 1.0e-9, stuck_periods: 3, stuck_reset: true}
+      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
