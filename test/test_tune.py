@@ -65,9 +65,15 @@ def test_improved_objective_is_normalised_by_the_untuned_controller(slew_objecti
     assert obj.weights == pytest.approx(w) and sum(w) == pytest.approx(1.0)
     t = info["norm_terms"]
     assert t["ITAE"] > 0 and 0 < t["U2"] < 0.020**2 * 3.0 and t["E_T"] >= 0  # U2 in A^2 s over 3 s
-    # J of the normalising controller itself is the sum of the weights (1), less where E_T was floored
-    expected = w[0] + w[1] + w[2] * t["E_T"] / max(t["E_T"], FINAL_ERROR_FLOOR["slew"])
-    assert obj.cost_of_terms(t) == pytest.approx(expected, rel=1e-12)
+    # J of the normalising controller itself is the sum of the weights: 1
+    assert obj.cost_of_terms(t) == pytest.approx(1.0, rel=1e-12)
+    expected = 1.0
+    # a final error below the sensor resolution counts as the resolution: no reward below it
+    floor = FINAL_ERROR_FLOOR["slew"]
+    assert obj.final_floor == floor
+    tiny = obj.cost_of_terms({**t, "E_T": 0.0})
+    assert tiny == pytest.approx(w[0] + w[1] + w[2] * floor / max(t["E_T"], floor), rel=1e-12)
+    assert obj.cost_of_terms({**t, "E_T": 10 * floor}) > tiny
     norm = load_config(info["norm_config"])
     own = {k: getattr(norm.axis("slew").get("mpc"), k) for k in PAPER_OPTIMUM}
     ev = replace(obj, base=norm).evaluate(own)
@@ -191,6 +197,9 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert tune_main(["--controller", "pid", "--base", "pltv_mpc", "--out", str(tmp_path)]) == 2
     assert "needs 'pid'" in capsys.readouterr().err
     assert tune_main(["--range", "Q=2e10", "--out", str(tmp_path)]) == 2
+    assert tune_main(["--axis", "pitch", "--scenario", "step_slew", "--workers", "1",
+                      "--out", str(tmp_path)]) == 2
+    assert "has no 'pitch' axis" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------- shipped sets
@@ -201,7 +210,7 @@ def test_shipped_tuned_mpc_beats_the_paper_optimum_on_the_improved_objective(axi
     tuned = load_config("pltv_mpc_tuned")
     obj, _ = make_objective(axis, tuned, norm_config=_norm_config())
     paper = ClosedLoopObjective(obj.kind, axis, with_params(tuned, axis, PAPER_OPTIMUM), obj.scenario,
-                                weights=obj.weights, norms=obj.norms)
+                                weights=obj.weights, norms=obj.norms, final_floor=obj.final_floor)
     mp = tuned.axis(axis).get("mpc")
     own = {k: getattr(mp, k) for k in PAPER_OPTIMUM}
     j_tuned, j_paper = obj.evaluate(own), paper.evaluate(PAPER_OPTIMUM)

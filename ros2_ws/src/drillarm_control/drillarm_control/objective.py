@@ -9,9 +9,11 @@ with ``e = r - y`` (true position), the integrals by the project's left-rectangl
 (metrics.py: sample k holds over one control period) and ``(w1, w2, w3)`` from the AHP
 (ahp.py: tracking > steady-state accuracy > actuator protection). The subscript 0 is the
 value of the *untuned* controller (configuration ``ltv_mpc``) on the same step test, so
-``J = 1`` for it and each weight means what it says. ``E_T0`` is floored at the sensor
-resolution of the axis (2 pi / 2^20 rad on the slew gear shaft, 1 um on the cylinder,
-SPEC 2.6): a final error below what a field sensor resolves must not dominate J.
+``J = 1`` for it and each weight means what it says. ``E_T`` and ``E_T0`` are both floored at
+the sensor resolution of the axis (2 pi / 2^20 rad on the slew gear shaft, 1 um on the
+cylinder, SPEC 2.6): a final error below what a field sensor resolves counts as zero error.
+Without the floor the first tuning runs chased sub-resolution final errors (slew: E_T from
+4e-6 to 1.3e-7 rad, 98 % of the gain in J, ITAE almost unchanged).
 
 Baseline objective (SPEC 4.4, PID and ADRC): ``J = ITAE / ITAE_0`` with ``ITAE_0`` the
 value of the baseline with the paper's gains (normalisation only; the minimiser is the ITAE
@@ -307,6 +309,8 @@ class ClosedLoopObjective:
     penalty: float = DEFAULT_PENALTY
     divergence_factor: float = 5.0
     period_s: float = 0.001
+    final_floor: float = 0.0
+    """E_T below this counts as this (sensor resolution, rad or m); 0 = no floor."""
     supports_bound: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
@@ -321,7 +325,7 @@ class ClosedLoopObjective:
     def cost_of_terms(self, terms: dict[str, float]) -> float:
         w = self._weights()
         return (w[0] * terms["ITAE"] / self.norms[0] + w[1] * terms["U2"] / self.norms[1]
-                + w[2] * terms["E_T"] / self.norms[2])
+                + w[2] * max(terms["E_T"], self.final_floor) / self.norms[2])
 
     def config_for(self, params: dict[str, Any]) -> ControllerConfig:
         return with_params(self.base, self.axis, params)
@@ -371,7 +375,7 @@ class ClosedLoopObjective:
         return {"kind": self.kind, "axis": self.axis, "scenario": self.scenario,
                 "base": config_to_data(self.base), "weights": list(self.weights), "norms": list(self.norms),
                 "penalty": self.penalty, "divergence_factor": self.divergence_factor,
-                "period_s": self.period_s}
+                "period_s": self.period_s, "final_floor": self.final_floor}
 
 
 def reference_terms(axis: str, config: ControllerConfig | str, scenario: str | None = None,
@@ -397,9 +401,13 @@ def make_objective(axis: str, base: ControllerConfig | str, norm_config: Control
     (the paper's gains) unless ``norm_config`` says otherwise. Returns (objective, info) where info
     has the normaliser's name and terms and the AHP result.
     """
+    from drillarm_plant.scenarios import load_scenario
+
     base_cfg = load_config(base)
     base_cfg.axis(axis)
-    scenario = scenario or TUNING_SCENARIO[axis]
+    scenario = str(scenario or TUNING_SCENARIO[axis])
+    if axis not in load_scenario(scenario).axes:
+        raise ValueError(f"tuning scenario {scenario!r} has no {axis!r} axis")
     info: dict[str, Any] = {"scenario": scenario, "base": base_cfg.name}
     if base_cfg.kind == "eso_mpc":
         ahp = objective_weights()
@@ -407,7 +415,8 @@ def make_objective(axis: str, base: ControllerConfig | str, norm_config: Control
         terms = reference_terms(axis, norm_cfg, scenario, period_s)
         norms = (terms["ITAE"], terms["U2"], max(terms["E_T"], FINAL_ERROR_FLOOR[axis]))
         obj = ClosedLoopObjective("improved", axis, base_cfg, scenario, weights=tuple(ahp.weights),
-                                  norms=norms, penalty=penalty, period_s=period_s)
+                                  norms=norms, penalty=penalty, period_s=period_s,
+                                  final_floor=FINAL_ERROR_FLOOR[axis])
         info["objective"] = "improved"
         info["ahp"] = {"weights": list(ahp.weights), "criteria": list(ahp.criteria),
                        "lambda_max": ahp.lambda_max, "ci": ahp.ci, "cr": ahp.cr}
