@@ -248,6 +248,10 @@ class StandstillSupervisor:
                 self._leave()
                 return False
             self._track_slips(y, r0)
+            if (self.armed and not self.nudging and abs(r0 - self.y_hold) > p.window
+                    and (self.nudges >= p.nudge_max or self.stiction == 0.0 or p.nudge_tol == 0.0)):
+                self._leave()                 # stuck outside the window, nudging cannot help: re-track
+                return False
             return True
         if still and self.stuck and abs(r0 - y) < p.window and abs(v_est) < p.velocity:
             self.count += 1
@@ -293,6 +297,8 @@ class StandstillSupervisor:
             self.f_target = self.f_filt - s * (1.0 + self.p.slip_lead) * self.stiction
             self.slips += 1
             self.armed = False
+            if not self.nudging:
+                self.nudges = 0               # a load-driven slip: a fresh nudge budget
             self.nudging = False
             return
         # refine the hold position (mean of the samples since it stuck)
