@@ -144,10 +144,10 @@ def test_integrator_eso_binomial_poles():
 
 
 # --- LTV-MPC (SPEC 4.2) ----------------------------------------------------------------------
-def _mpc_loop(params: MPCParams, n: int, target: float, max_iter_fail: bool = False):
+def _mpc_loop(params: MPCParams, n: int, target: float, max_iter_fail: bool = False, cls=LTVMPC):
     """Closed loop of the MPC on the exact discretised slew model with perfect state."""
     model = build_model("slew")
-    mpc = LTVMPC(model, params, TS)
+    mpc = cls(model, params, TS)
     p1 = p2 = 3.5e6
     x = np.array([0.5, 0.0, 0.0])
     u = 0.0
@@ -187,6 +187,35 @@ def test_mpc_failed_solve_falls_back_and_is_counted():
     assert mpc.fallbacks == 20
     assert np.all(np.isfinite(us))
     assert mpc.last_info["fallback"] in ("shifted_plan", "hold")
+
+
+def test_mpc_osqp_extension_shortcut_solves_the_same_qp():
+    """The direct calls into the osqp extension (speed) give the wrapper's numbers bit for bit."""
+    p = MPCParams(u_max=0.019, du_max=0.005)
+    fast, _, ys_fast = _mpc_loop(p, 300, 0.52)
+    assert fast._raw is not None
+
+    class Wrapped(LTVMPC):
+        def _setup(self):
+            super()._setup()
+            self._raw = None
+
+    slow, _, ys_slow = _mpc_loop(p, 300, 0.52, cls=Wrapped)
+    assert slow._raw is None
+    assert np.array_equal(ys_fast, ys_slow)
+
+
+def test_mpc_crossed_or_non_finite_bounds_never_reach_osqp():
+    p = MPCParams(u_max=0.019, du_max=0.005)
+    mpc = LTVMPC(build_model("slew"), p, TS)
+    ref = np.full(p.Np + 1, 0.5)
+    w = np.zeros(p.Np)
+    du = mpc.solve(np.array([0.5, 0.0, 0.0]), 0.0, 0.0, 3.5e6, 3.5e6, w, ref)
+    assert mpc.last_info["qp_status"] == "solved" and math.isfinite(du)
+    # a state so far outside that the free response overflows the output bounds: refused, fallback
+    du = mpc.solve(np.array([1e300, 1e300, 0.0]), 0.0, 0.0, 3.5e6, 3.5e6, w, ref)
+    assert mpc.last_info["qp_status"] == "invalid_qp" and mpc.last_info["fallback"] is not None
+    assert math.isfinite(du) and abs(du) <= p.du_max
 
 
 @pytest.mark.parametrize("bad, why", [

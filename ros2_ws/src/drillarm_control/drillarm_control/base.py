@@ -15,6 +15,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from .kernels import reference_status as _reference_status
+
 AXES: tuple[str, ...] = ("slew", "pitch")
 """The two closed loops (SPEC 0)."""
 
@@ -50,16 +52,22 @@ def check_reference(ref: np.ndarray, preview: int) -> np.ndarray:
     Raises ValueError with the reason before any controller state is touched, so a bad
     call loses nothing (brief, rules).
     """
-    r = np.asarray(ref, dtype=float)
+    return check_reference_status(ref, preview)[0]
+
+
+def check_reference_status(ref: np.ndarray, preview: int) -> tuple[np.ndarray, bool]:
+    """:func:`check_reference` plus whether ref[0..preview] stands still (all equal)."""
+    r = ref if type(ref) is np.ndarray and ref.dtype == np.float64 else np.asarray(ref, dtype=float)
     if r.ndim == 0:
         r = r.reshape(1)
     if r.ndim != 1:
         raise ValueError(f"ref must be 1-D (positions at t_k, t_k+Ts, ...), got shape {r.shape}")
-    if r.size < preview + 1:
-        raise ValueError(f"ref needs at least preview + 1 = {preview + 1} samples, got {r.size}")
-    if not np.all(np.isfinite(r[: preview + 1])):
+    if r.shape[0] < preview + 1:
+        raise ValueError(f"ref needs at least preview + 1 = {preview + 1} samples, got {r.shape[0]}")
+    status = _reference_status(r, preview)
+    if status == 0:
         raise ValueError("ref contains non-finite values")
-    return r
+    return r, status == 2
 
 
 def finite_measurement(position: float, p1: float, p2: float) -> bool:

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from . import kernels as K
-from .base import check_reference, finite_measurement
+from .base import check_reference_status, finite_measurement
 from .deadzone import DeadZoneCompensator
 from .eso import ModelESO
 from .friction_ff import FrictionFeedforward
@@ -83,7 +83,7 @@ class EsoMpcController:
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
-        r = check_reference(ref, self.preview)
+        r, still = check_reference_status(ref, self.preview)
         n = self.preview
         pv, sup = self.model.pv, self.supervisor
         ok = finite_measurement(position, p1, p2)
@@ -114,7 +114,7 @@ class EsoMpcController:
         self.friction.sequence(r, r_prev, self.ts, n, self._w)
         self.r_prev = float(r[0])
         y_est = float(z[0])
-        holding = sup.update(r, n, y, float(z[1]))
+        holding = sup.update(r, n, y, float(z[1]), still)
         if holding and not self._was_holding:
             self.mpc.reset()                      # a stale plan must not be shifted in later
         self._was_holding = holding

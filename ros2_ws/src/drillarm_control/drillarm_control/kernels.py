@@ -256,3 +256,28 @@ def jacobian(pv, x, u, p1, p2, dist, fric_state):
     b = np.zeros(3)
     b[2] = model_b(pv, x[0], p1, p2, u)
     return a, b
+
+
+# --- small checks on the per-period path (one numba call instead of several numpy reductions) --
+@njit(cache=True)
+def reference_status(ref, n):
+    """0: ref[0..n] has a non-finite value; 1: it moves; 2: all n + 1 samples equal ref[0]."""
+    r0 = ref[0]
+    still = True
+    for i in range(n + 1):
+        v = ref[i]
+        if not (v == v) or v == np.inf or v == -np.inf:
+            return 0
+        if v != r0:
+            still = False
+    return 2 if still else 1
+
+
+@njit(cache=True)
+def all_finite(a, n):
+    """True when a[0..n-1] are all finite numbers."""
+    for i in range(n):
+        v = a[i]
+        if not (v == v) or v == np.inf or v == -np.inf:
+            return False
+    return True

@@ -134,14 +134,61 @@ def _patterns(np_: int, nc: int):
             np.array(a_rows, dtype=np.int64), np.array(a_ptr, dtype=np.int64), n, m_rows)
 
 
-@njit(cache=True)
-def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho, u_lim_ma, du_lim_ma,
-             y_min, y_max, fric_state, ts, nsub, p_rows, p_ptr, a_rows, a_ptr,
-             px, qv, ax, lv, uv, yfree, srsp):
-    """Fill the OSQP vectors (Px, q, Ax, l, u) of one period; returns False if any is non-finite.
+# layout of the constant settings vector passed to build_qp (one array: few numba arguments)
+C_NP, C_NC, C_Q, C_R, C_S, C_RHO, C_ULIM, C_DULIM, C_YMIN, C_YMAX, C_FRIC, C_TS, C_NSUB = range(13)
 
-    Units: u_prev in A; decision variables du in mA and the slack in mrad/mm.
+
+def work_layout(np_: int, nc: int, n_px: int, n_ax: int) -> dict[str, slice]:
+    """Slices of the one workspace array that build_qp fills (contiguous views for OSQP)."""
+    n, m = nc + 1, 2 * nc + 2 * np_ + 1
+    sizes = (("px", n_px), ("q", n), ("ax", n_ax), ("l", m), ("u", m), ("yfree", np_), ("srsp", np_))
+    out, k = {}, 0
+    for name, size in sizes:
+        out[name] = slice(k, k + size)
+        k += size
+    out["size"] = slice(0, k)
+    return out
+
+
+@njit(cache=True)
+def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
+    """Fill the OSQP vectors (Px, q, Ax, l, u) of one period into ``work``.
+
+    Layout of ``work``: :func:`work_layout`; settings in ``cfg`` (``C_*`` indices). Returns
+    False if any number is non-finite or a bound pair is crossed (the QP is then not sent to
+    OSQP and the controller falls back). Units: u_prev in A; decision variables du in mA and
+    the slack in mrad/mm.
     """
+    np_ = int(cfg[C_NP])
+    nc = int(cfg[C_NC])
+    q_w, r_w, s_w, rho = cfg[C_Q], cfg[C_R], cfg[C_S], cfg[C_RHO]
+    u_lim_ma, du_lim_ma = cfg[C_ULIM], cfg[C_DULIM]
+    y_min, y_max = cfg[C_YMIN], cfg[C_YMAX]
+    fric_state = cfg[C_FRIC] != 0.0
+    ts = cfg[C_TS]
+    nsub = int(cfg[C_NSUB])
+    n_px = nc * (nc + 1) // 2 + 1
+    n = nc + 1
+    n_ax = 0
+    for j in range(nc):
+        n_ax += 1 + (nc - j) + 2 * (np_ - j)
+    n_ax += 2 * np_ + 1
+    m_rows = 2 * nc + 2 * np_ + 1
+    o = 0
+    px = work[o:o + n_px]
+    o += n_px
+    qv = work[o:o + n]
+    o += n
+    ax = work[o:o + n_ax]
+    o += n_ax
+    lv = work[o:o + m_rows]
+    o += m_rows
+    uv = work[o:o + m_rows]
+    o += m_rows
+    yfree = work[o:o + np_]
+    o += np_
+    srsp = work[o:o + np_]
+
     dist0 = z4 + w_seq[0]
     ac, bc = K.jacobian(pv, x0, u_prev, p1, p2, dist0, fric_state)
     bg = np.zeros((3, 2))
@@ -231,12 +278,15 @@ def build_qp(pv, x0, z4, u_prev, p1, p2, w_seq, ref, np_, nc, q_w, r_w, s_w, rho
         uv[2 * nc + np_ + i] = _INF
     lv[2 * nc + 2 * np_] = 0.0
     uv[2 * nc + 2 * np_] = _INF
-    ok = True
-    for arr in (px, qv, ax, lv, uv):
-        for v in arr:
-            if not (v == v) or v == np.inf or v == -np.inf:
-                ok = False
-    return ok
+    for i in range(o + np_):
+        v = work[i]
+        if not (v == v) or v == np.inf or v == -np.inf:
+            return False
+    for i in range(m_rows):
+        # OSQP refuses l > u, and |bounds| beyond its infinity (1e30) would be clipped into a crossing
+        if not (lv[i] <= uv[i]) or lv[i] > _INF or uv[i] < -_INF:
+            return False
+    return True
 
 
 class LTVMPC:
@@ -251,20 +301,29 @@ class LTVMPC:
         p_rows, p_ptr, a_rows, a_ptr, n, m = _patterns(params.Np, params.Nc)
         self._pat = (p_rows, p_ptr, a_rows, a_ptr)
         self.n_var, self.n_con = n, m
-        self._px = np.zeros(p_rows.size)
-        self._ax = np.zeros(a_rows.size)
-        self._q = np.zeros(n)
-        self._l = np.zeros(m)
-        self._u = np.zeros(m)
-        self._yfree = np.zeros(params.Np)
-        self._srsp = np.zeros(params.Np)
+        lay = work_layout(params.Np, params.Nc, p_rows.size, a_rows.size)
+        self._work = np.zeros(lay["size"].stop)
+        w = self._work
+        self._px, self._q, self._ax = w[lay["px"]], w[lay["q"]], w[lay["ax"]]
+        self._l, self._u = w[lay["l"]], w[lay["u"]]
+        self._yfree, self._srsp = w[lay["yfree"]], w[lay["srsp"]]
+        cfg = np.zeros(13)
+        cfg[C_NP], cfg[C_NC], cfg[C_Q], cfg[C_R], cfg[C_S], cfg[C_RHO] = (
+            params.Np, params.Nc, params.Q, params.R, params.S, params.rho)
+        cfg[C_ULIM], cfg[C_DULIM] = params.u_max * 1e3, params.du_max * 1e3
+        cfg[C_YMIN], cfg[C_YMAX] = params.y_min, params.y_max
+        cfg[C_FRIC], cfg[C_TS], cfg[C_NSUB] = float(self.friction_at_state), self.ts, params.nsub
+        self._cfg = cfg
+        self._ws = np.zeros(n)
+        self._raw = None
+        self.last_info = {"qp_status": "not_solved", "fallback": None, "osqp_solve_time_s": 0.0,
+                          "osqp_run_time_s": 0.0, "osqp_wall_s": 0.0, "iterations": 0, "predicted_y1": 0.0}
         self.plan = np.zeros(params.Nc)
         """Last accepted plan dU in A."""
         self._plan_left = 0
         self.fallbacks = 0
         self.solves = 0
         self._solver = None
-        self.last_info: dict = {}
 
     def _setup(self) -> None:
         p_rows, p_ptr, a_rows, a_ptr = self._pat
@@ -277,6 +336,13 @@ class LTVMPC:
                 polishing=False, warm_starting=True, adaptive_rho=True, adaptive_rho_interval=25,
                 check_termination=5, scaling=10)
         self._solver = s
+        # The osqp 1.x Python wrapper spends ~15 us per period in update()/solve() on argument
+        # checks, derivative caches and an info namespace; the extension object underneath takes
+        # the same arrays directly. Use it when present (same solver, same numbers).
+        raw = getattr(s, "_solver", None)
+        if all(hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "warm_start", "solve", "info",
+                                          "solution")):
+            self._raw = raw
 
     def reset(self) -> None:
         """Forget the plan (the solver and its sparsity stay)."""
@@ -292,12 +358,9 @@ class LTVMPC:
         t_k .. t_k+(Np-1) Ts, ``ref`` the reference at t_k .. t_k+Np Ts.
         """
         pr = self.params
-        p_rows, p_ptr, a_rows, a_ptr = self._pat
-        ok_inputs = build_qp(self.model.pv, x0, float(z4), float(u_prev), float(p1), float(p2), w_seq, ref,
-                             pr.Np, pr.Nc,
-                 float(pr.Q), float(pr.R), float(pr.S), float(pr.rho), pr.u_max * 1e3, pr.du_max * 1e3,
-                 pr.y_min, pr.y_max, self.friction_at_state, self.ts, pr.nsub, p_rows, p_ptr, a_rows,
-                 a_ptr, self._px, self._q, self._ax, self._l, self._u, self._yfree, self._srsp)
+        nc = pr.Nc
+        ok_inputs = build_qp(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
+                             w_seq, ref, self._work)
         t0 = time.perf_counter()
         status = "invalid_qp"
         x = None
@@ -305,24 +368,38 @@ class LTVMPC:
         osqp_run = 0.0
         iters = 0
         if ok_inputs:
+            ws = self._ws
+            ws[: nc - 1] = self.plan[1:]
+            ws[: nc - 1] *= 1e3
+            ws[nc - 1:] = 0.0
             if self._solver is None:
                 self._setup()
+            elif self._raw is not None:
+                self._raw.update_data_vec(q=self._q, l=self._l, u=self._u)
+                self._raw.update_data_mat(P_x=self._px, P_i=None, A_x=self._ax, A_i=None)
             else:
                 self._solver.update(q=self._q, l=self._l, u=self._u, Px=self._px, Ax=self._ax)
-            ws = np.zeros(self.n_var)
-            ws[: pr.Nc - 1] = self.plan[1:] * 1e3
-            self._solver.warm_start(x=ws)
-            res = self._solver.solve(raise_error=False)
-            status = res.info.status
-            osqp_time = res.info.solve_time
-            osqp_run = res.info.run_time
-            iters = res.info.iter
-            if res.info.status_val == 1 and np.all(np.isfinite(res.x)):
-                x = res.x
+            if self._raw is not None:
+                raw = self._raw
+                raw.warm_start(ws, None)
+                raw.solve()
+                info = raw.info
+                xs = raw.solution.x
+            else:
+                self._solver.warm_start(x=ws)
+                res = self._solver.solve(raise_error=False)
+                info, xs = res.info, res.x
+            status = info.status
+            osqp_time = info.solve_time
+            osqp_run = info.run_time
+            iters = info.iter
+            if info.status_val == 1 and K.all_finite(xs, nc):
+                x = xs
         self.solves += 1
         if x is not None:
-            self.plan[:] = x[: pr.Nc] * 1e-3
-            self._plan_left = pr.Nc
+            self.plan[:] = x[:nc]
+            self.plan *= 1e-3
+            self._plan_left = nc
             du = float(self.plan[0])
             fallback = None
         else:
@@ -340,10 +417,9 @@ class LTVMPC:
                 fallback = "hold"
         du = min(max(du, -pr.du_max), pr.du_max)
         u_new = min(max(u_prev + du, -pr.u_max), pr.u_max)
-        self.last_info = {
-            "qp_status": status, "fallback": fallback, "osqp_solve_time_s": osqp_time,
-            "osqp_run_time_s": osqp_run,
-            "osqp_wall_s": time.perf_counter() - t0, "iterations": iters,
-            "predicted_y1": float(self._yfree[0] + self._srsp[0] * du * 1e3),
-        }
+        li = self.last_info
+        li["qp_status"], li["fallback"], li["iterations"] = status, fallback, iters
+        li["osqp_solve_time_s"], li["osqp_run_time_s"] = osqp_time, osqp_run
+        li["osqp_wall_s"] = time.perf_counter() - t0
+        li["predicted_y1"] = float(self._yfree[0] + self._srsp[0] * du * 1e3)
         return u_new - u_prev

@@ -176,7 +176,8 @@ class StandstillSupervisor:
         pv = model.pv
         self.mass = pv[K.P_M] if model.axis == "pitch" else pv[K.F_N] / pv[K.F_INVJ]   # M = m_c or n J_t
         self.noise = NoiseEstimator()
-        self._hist = np.zeros(self.p.stuck_periods + 1)
+        self._hist = [0.0] * (self.p.stuck_periods + 1)
+        self._hi = 0
         self._a_filter = min(self.ts / self.p.force_filter, 1.0)
         self.reset(0.0, 0.0)
 
@@ -190,7 +191,7 @@ class StandstillSupervisor:
 
     def reset(self, y: float, f_h: float) -> None:
         self.noise.reset()
-        self._hist[:] = y
+        self._hist[:] = [y] * len(self._hist)
         self._n_hist = 1
         self.stuck = False
         self.holding = False
@@ -215,30 +216,34 @@ class StandstillSupervisor:
         """Feed the measurement of t_k; returns the stuck flag (noise-aware, module docstring)."""
         p = self.p
         self.noise.update(y)
-        self._hist[:-1] = self._hist[1:]
-        self._hist[-1] = y
-        self._n_hist = min(self._n_hist + 1, self._hist.size)
-        tol = max(p.stuck_tol, p.noise_k * self.noise.sigma)
         h = self._hist
-        self.stuck = self._n_hist == h.size and (h.max() - h.min()) <= tol
+        self._hi = (self._hi + 1) % len(h)
+        h[self._hi] = y
+        if self._n_hist < len(h):
+            self._n_hist += 1
+        tol = max(p.stuck_tol, p.noise_k * self.noise.sigma)
+        self.stuck = self._n_hist == len(h) and (max(h) - min(h)) <= tol
         self.f_filt += self._a_filter * (f_h - self.f_filt)
         return self.stuck
 
     def rest_position(self) -> float:
         """Best estimate of where a stuck axis stands: the mean of the last samples."""
-        return float(self._hist.mean())
+        return sum(self._hist) / len(self._hist)
 
     def slip_tolerance(self) -> float:
         return max(self.p.slip_tol, self.p.noise_k * self.noise.sigma)
 
     # --- hold state machine -----------------------------------------------------------------------
-    def update(self, ref: np.ndarray, n: int, y: float | None, v_est: float) -> bool:
-        """Hold decision at t_k (y None: no valid measurement this period)."""
+    def update(self, ref: np.ndarray, n: int, y: float | None, v_est: float,
+               still: bool | None = None) -> bool:
+        """Hold decision at t_k (y None: no valid measurement this period; ``still``: ref[0..n]
+        all equal, computed here when not given)."""
         p = self.p
         if not p.enabled:
             return False
-        r0 = ref[0]
-        still = bool(np.all(ref[: n + 1] == r0))
+        r0 = float(ref[0])
+        if still is None:
+            still = K.reference_status(ref, n) == 2
         if y is None:
             if self.holding and not still:
                 self._leave()
@@ -275,7 +280,7 @@ class StandstillSupervisor:
 
     def _rearm(self) -> None:
         self.y_hold = self.rest_position()
-        self._n_hold = self._hist.size
+        self._n_hold = len(self._hist)
         self.armed = True
         self._quiet = 0
         if self._nudge_dir != 0.0:
