@@ -253,6 +253,16 @@ class NodeProcess:
         self.stop()
 
 
+def deep_qos(profile, depth: int = 20000):
+    """``profile`` with a deep reader queue: a test process that spins slower than a lockstep
+    run publishes (thousands of messages per second) must not lose samples to KEEP_LAST."""
+    from copy import copy
+
+    out = copy(profile)
+    out.depth = depth
+    return out
+
+
 # --- the test process's own node ------------------------------------------------------------
 class Graph:
     """rclpy context + node on ``domain_id`` in this process; spun on demand (no thread)."""
@@ -277,18 +287,20 @@ class Graph:
         return self.node.create_publisher(msg_type, topic, qos)
 
     def collect(self, topic: str, msg_type: type, qos, callback: Callable[[Any], None] | None = None) -> list:
-        """Subscribe; every message is appended to the returned list (then ``callback`` runs)."""
+        """Subscribe (deep queue, see :func:`deep_qos`); every message is appended to the returned
+        list (then ``callback`` runs)."""
         box: list = []
 
         def cb(msg):
             box.append(msg)
             if callback is not None:
                 callback(msg)
-        self.node.create_subscription(msg_type, topic, cb, qos)
+        self.node.create_subscription(msg_type, topic, cb, deep_qos(qos))
         return box
 
     def subscribe(self, topic: str, msg_type: type, qos, callback: Callable[[Any], None]):
-        return self.node.create_subscription(msg_type, topic, callback, qos)
+        """Subscribe with a deep queue (see :func:`deep_qos`)."""
+        return self.node.create_subscription(msg_type, topic, callback, deep_qos(qos))
 
     # spinning
     def spin_once(self, timeout_s: float = 0.01) -> None:
