@@ -98,11 +98,17 @@ class StandstillParams:
     effective: max(nudge_tol, noise_k sigma)); 0 disables nudging."""
     nudge_rate: float = 10.0
     """Ramp rate of the force target during a nudge, F_s per second."""
-    nudge_max: int = 3
+    nudge_max: int = 8
     """Nudges per hold at most (and none after one that did not reduce the offset)."""
+    nudge_wait: float = 2.0
+    """Quiet time after a load-driven slip before nudging, s (no nudging against a moving load)."""
+    nudge_stop: float = 0.5
+    """A nudge's slip is arrested once it has covered this fraction of the offset (the arrest
+    itself adds a few um), so one nudge removes most of a large offset."""
 
     def validate(self, prefix: str = "standstill") -> StandstillParams:
-        for name in ("window", "exit_window", "velocity", "force_tau", "force_filter", "noise_k"):
+        for name in ("window", "exit_window", "velocity", "force_tau", "force_filter", "noise_k",
+                     "nudge_wait"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
@@ -118,6 +124,8 @@ class StandstillParams:
             raise ValueError(f"{prefix}: z4_tau must be a time > 0 s, got {self.z4_tau!r}")
         if not isinstance(self.stuck_periods, int) or self.stuck_periods < 1:
             raise ValueError(f"{prefix}: stuck_periods must be an integer >= 1, got {self.stuck_periods!r}")
+        if not (math.isfinite(self.nudge_stop) and 0.0 <= self.nudge_stop <= 1.0):
+            raise ValueError(f"{prefix}: nudge_stop must be in [0, 1], got {self.nudge_stop!r}")
         if not (math.isfinite(self.nudge_rate) and self.nudge_rate > 0):
             raise ValueError(f"{prefix}: nudge_rate must be > 0 (F_s per second), got {self.nudge_rate!r}")
         if not isinstance(self.nudge_max, int) or self.nudge_max < 0:
@@ -179,6 +187,7 @@ class StandstillSupervisor:
         self._hist = [0.0] * (self.p.stuck_periods + 1)
         self._hi = 0
         self._a_filter = min(self.ts / self.p.force_filter, 1.0)
+        self._nudge_wait = int(round(self.p.nudge_wait / self.ts))
         self.reset(0.0, 0.0)
 
     # --- measured hydraulic force -------------------------------------------------------------
@@ -209,6 +218,7 @@ class StandstillSupervisor:
         self._nudge_f0 = f_h
         self._nudge_e0 = 0.0
         self._quiet = 0
+        self._wait = 0
         self._r0 = 0.0
 
     # --- per-period observation ---------------------------------------------------------------
@@ -296,19 +306,21 @@ class StandstillSupervisor:
                 self._rearm()
             return
         d = y - self.y_hold
-        if abs(d) > self.slip_tolerance():
+        tol = self.slip_tolerance()
+        if self.nudging and d * self._nudge_dir > 0.0:
+            tol = max(tol, self.p.nudge_stop * self._nudge_e0)    # let the nudge's slip run part way
+        if abs(d) > tol:
             s = 1.0 if d > 0 else -1.0
             # (2): breakaway revealed F_L = F_h - s F_s; lead beta F_s along the load's motion
             self.f_target = self.f_filt - s * (1.0 + self.p.slip_lead) * self.stiction
             self.slips += 1
             self.armed = False
             if not self.nudging:
-                self.nudges = 0               # a load-driven slip: a fresh nudge budget
+                # a load-driven slip: fresh nudge budget, but no nudging while the load keeps moving
+                self.nudges = 0
+                self._wait = self._nudge_wait
             self.nudging = False
             return
-        # refine the hold position (mean of the samples since it stuck)
-        self._n_hold = min(self._n_hold + 1, 1000)
-        self.y_hold += (y - self.y_hold) / self._n_hold
         self._quiet += 1
         if self.nudging:
             # (3): ramp the force towards breakaway; the slip it causes is arrested by (2)
@@ -320,10 +332,14 @@ class StandstillSupervisor:
                 self._nudge_dir = 0.0
                 self.nudges = self.p.nudge_max
             return
+        # refine the hold position (mean of the samples since it stuck)
+        self._n_hold = min(self._n_hold + 1, 1000)
+        self.y_hold += (y - self.y_hold) / self._n_hold
         e = r0 - self.y_hold
         tol = max(self.p.nudge_tol, self.p.noise_k * self.noise.sigma)
         if (self.p.nudge_tol > 0 and self.stiction > 0 and self.nudges < self.p.nudge_max
-                and self._quiet >= self.p.settle_periods and abs(e) > tol):
+                and self._quiet >= max(self.p.settle_periods, self._wait) and abs(e) > tol):
+            self._wait = 0
             self.nudging = True
             self.nudges += 1
             self._nudge_dir = 1.0 if e > 0 else -1.0
