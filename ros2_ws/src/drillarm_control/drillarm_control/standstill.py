@@ -188,6 +188,7 @@ class StandstillSupervisor:
         self._hi = 0
         self._a_filter = min(self.ts / self.p.force_filter, 1.0)
         self._nudge_wait = int(round(self.p.nudge_wait / self.ts))
+        self._slide_max = int(round(0.05 / self.ts))
         self.reset(0.0, 0.0)
 
     # --- measured hydraulic force -------------------------------------------------------------
@@ -219,6 +220,7 @@ class StandstillSupervisor:
         self._nudge_e0 = 0.0
         self._quiet = 0
         self._wait = 0
+        self._sliding = 0
         self._r0 = 0.0
 
     # --- per-period observation ---------------------------------------------------------------
@@ -259,7 +261,12 @@ class StandstillSupervisor:
                 self._leave()
             return self.holding
         if self.holding:
-            if not still or abs(r0 - y) > p.exit_window:
+            # Beyond the exit window: re-track, but not in the middle of an arrested slip (the ESO
+            # has not followed the jump; handing a sliding axis to the MPC overshoots) unless the
+            # arrest fails: three exit windows away or not stuck again within 50 ms.
+            err = abs(r0 - y)
+            if not still or (err > p.exit_window and (self.armed or err > 3.0 * p.exit_window
+                                                       or self._sliding > self._slide_max)):
                 self._leave()
                 return False
             self._track_slips(y, r0)
@@ -302,9 +309,11 @@ class StandstillSupervisor:
     def _track_slips(self, y: float, r0: float) -> None:
         self._r0 = r0
         if not self.armed:
+            self._sliding += 1
             if self.stuck:
                 self._rearm()
             return
+        self._sliding = 0
         d = y - self.y_hold
         tol = self.slip_tolerance()
         if self.nudging and d * self._nudge_dir > 0.0:
