@@ -91,6 +91,7 @@ class _Axis:
         self.y_min, self.y_max = y_min, y_max
         self.ctrl = None
         self.table: ReferenceTable | None = None
+        self.vel_table: list[float] = []
         self.s_ns = -1                    # latest sensor stamp, sim/wall ns
         self.y = math.nan
         self.s_wall = -math.inf           # monotonic arrival time of the latest sensor sample
@@ -245,6 +246,8 @@ class ControllerNode(Node):
             ax = self.ax[a]
             ax.ctrl = c
             ax.table = ReferenceTable(self.scenario.axes[a], int(round(ts * 1e9)), n, c.preview)
+            # r_dot on the same grid, for the reference topic (one scalar evaluation costs ~80 us)
+            ax.vel_table = np.asarray(self.scenario.axes[a].reference(ax.table.t)[1], dtype=float).tolist()
             ax.need_reset = True
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -416,7 +419,9 @@ class ControllerNode(Node):
         r = self.msg_ref[a]
         r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
         r.position[0] = float(ref[0])
-        r.velocity[0] = float(self.scenario.axes[a].reference(t_ref_ns * 1e-9)[1])
+        k, off = divmod(t_ref_ns, self.period_ns)
+        r.velocity[0] = (ax.vel_table[k] if off == 0 and 0 <= k < len(ax.vel_table)
+                         else float(self.scenario.axes[a].reference(t_ref_ns * 1e-9)[1]))
         self.pub_ref[a].publish(r)
         z = ax.last_diag.get("z") if not ax.bad else None
         if z is not None and len(z) == 4:

@@ -237,6 +237,9 @@ class PlantNode(Node):
             plant_scales = {k: v for k, v in scales.items() if k in sc.plant or v != 1.0}
             sc = replace(sc, plant=plant_scales)
             self.plant = Plant(params, sc, sensor_params=sensor_params, seed=seed, period_s=period_s)
+            # first-call costs (numba kernels, ~0.2 s) on a throwaway copy, not inside the run
+            Plant(params, sc, sensor_params=sensor_params, seed=seed, period_s=period_s).step(
+                dict.fromkeys(self.plant.axes, 0.0))
         except (ValueError, TypeError) as exc:
             raise ParameterError(str(exc)) from None
         self.duration_s = dur if dur > 0 else sc.duration_s
@@ -487,8 +490,12 @@ class PlantNode(Node):
             f"waiting {self.waiting_s:.3f} s, controller losses {self.losses}")
         self._publish_diagnostics()
         if self.exit_at_end:
+            # reliable delivery of the last samples before the process goes (acks ride on the DDS
+            # heartbeat, so this takes up to a heartbeat period, ~3 s with Fast DDS defaults)
             for pub in self._all_publishers():
-                pub.wait_for_all_acked(Duration(seconds=5.0))
+                if not pub.wait_for_all_acked(Duration(seconds=5.0)):
+                    self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the "
+                                              "last messages within 5 s")
             self.done = True
 
     def _all_publishers(self):
