@@ -36,6 +36,23 @@ F_s is the friction model's breakaway force: with the friction model switched of
 (pltv_mpc_nofric) F_s = 0, the target stays at the pre-slip force, and the hold is a plain
 "keep the force" hold - the ablation is exactly the friction model.
 
+Nudges. An axis that stuck a few um off the target (the last slip of the low-speed approach
+decides where) is moved by a deliberate, arrested slip: the target ramps towards breakaway
+in the direction of the target,
+
+    dF*/dt = s nudge_rate F_s                                                (3)
+
+and the slip it causes is arrested by (2) once it has covered ``nudge_stop`` of the offset.
+Nudging needs F_s (off without the friction model), stops after a nudge that did not reduce
+the offset, and waits ``nudge_wait`` after a load-driven slip (no nudging against a load
+that is still moving, e.g. the sine of paper_pitch).
+
+Exit. The hold ends when the reference preview moves (the MPC takes over before the move
+starts), or when the axis is beyond ``exit_window`` once it is stuck again (a sliding axis
+is not handed to the MPC mid-slip: the ESO has not followed the jump), or at once beyond
+three exit windows or after 50 ms of sliding (the arrest failed). An axis stuck outside the
+entry window with no nudge left re-tracks as well.
+
 Noise. With real sensors (SPEC 2.6: 1 um resolution + 1 um noise) a "position unchanged"
 test with a fixed tolerance either never fires or fires while moving. The measurement noise
 sigma is estimated online from second differences (var(y_k - 2 y_k-1 + y_k-2) = 6 sigma^2

@@ -8,7 +8,7 @@
 # ramp over about the Stribeck velocity; the sharper default v_f/10 tracked slightly worse.
 # Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
 # deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
-# law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
+# law leaves a residual band that swallows it and the held axis creeps (see standstill.py).
 # Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
 # the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
 # target with the friction model's breakaway force F_s, small offsets are nudged away.

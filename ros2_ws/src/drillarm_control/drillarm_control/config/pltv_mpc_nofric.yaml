@@ -1,5 +1,6 @@
 # PLTV-MPC without friction compensation (SPEC 7, Tables 4-5): identical to pltv_mpc except
-# friction.mode = off, so the ESO alone absorbs friction.
+# friction.mode = off: no friction feedforward (the ESO alone absorbs friction) and no breakaway
+# force F_s for the standstill hold (no slip re-centring, no nudges).
 # Weights act on y in rad (slew) or m (pitch) and on u, du in mA (SPEC 4.2); other values SI.
 # Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
 # weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
@@ -8,7 +9,7 @@
 # ramp over about the Stribeck velocity; the sharper default v_f/10 tracked slightly worse.
 # Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
 # deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
-# law leaves a residual band that swallows it and the held axis creeps (see eso_mpc.py).
+# law leaves a residual band that swallows it and the held axis creeps (see standstill.py).
 # Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
 # the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
 # target with the friction model's breakaway force F_s, small offsets are nudged away.
