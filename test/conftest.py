@@ -1,7 +1,8 @@
 """Session-wide test settings and the fixtures of the ROS graph tests (see rosgraph.py).
 
+- ``ros_workspace`` (session): fails early with a clear message when the workspace is not sourced.
 - ``ros_domain``: a ROS_DOMAIN_ID held exclusively for one test (pool from
-  DRILLARM_TEST_DOMAINS, else ROS_DOMAIN_ID, else a random id in 101..200).
+  DRILLARM_TEST_DOMAINS, e.g. "10-19", else ROS_DOMAIN_ID, else a random id in 101..200).
 - ``graph``: an rclpy node in the test process on that domain.
 - ``start_node``: starts a node subprocess on that domain (``ros2 run`` semantics) and
   stops it (SIGINT, then SIGKILL) at teardown; its log lands in the test's tmp_path and is
@@ -25,8 +26,20 @@ def pytest_runtest_makereport(item, call):
     setattr(item, "rep_" + rep.when, rep)
 
 
+@pytest.fixture(scope="session")
+def ros_workspace():
+    """The built workspace must be on AMENT_PREFIX_PATH (``source scripts/bootstrap.sh``)."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        return get_package_prefix("drillarm_plant")
+    except PackageNotFoundError:
+        pytest.fail("drillarm packages are not in the ament index: run the tests after "
+                    "`source scripts/bootstrap.sh` (or through ./test.sh)")
+
+
 @pytest.fixture
-def ros_domain():
+def ros_domain(ros_workspace):
     with rosgraph.lease_domain() as lease:
         yield lease.domain_id
 

@@ -180,6 +180,48 @@ def test_realtime_stale_sensor_gives_zero_then_resumes(start_node, graph):
     assert "control resumed" in ctrl.output()
 
 
+def test_reference_outside_axis_limits_is_clipped_and_reported(start_node, graph, tmp_path):
+    # a scenario whose slew target lies beyond the 2 rad stop (the plant would refuse it)
+    path = tmp_path / "beyond_stop.yaml"
+    path.write_text("name: beyond_stop\ndescription: slew target past the stop\nduration_s: 1.0\naxes:\n"
+                    "  slew:\n    initial: 1.9\n    moves:\n      - {t0: 0.01, t1: 0.01, to: 2.5}\n"
+                    "    load: []\n")
+    fp = FakePlant(graph, "slew", lambda k: (1.9, 3.5e6, 3.5e6))
+    refs = graph.collect(topics.reference("slew"), MESSAGE_TYPES["reference"], qos.LOOP)
+    ctrl = start_node("drillarm_control", "controller_node", {"scenario": str(path)})
+    assert graph.wait_for_matched([fp.pub_s, fp.pub_p], 1, 180, alive=[ctrl]), ctrl.output()
+    assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 60, alive=[ctrl])
+    fp.run(40)
+    assert graph.spin_until(lambda: len(refs) >= 40, 30)
+    r = [cv.reference_values(m)[0] for m in refs[:40]]
+    assert r[:10] == [1.9] * 10 and r[10:] == [2.0] * 30     # clipped to the slew range 0..2 rad
+    assert all(math.isfinite(fp.answers[k]) and abs(fp.answers[k]) <= 0.020 for k in range(40))
+    assert graph.spin_until(lambda: any(int(v["reference_clipped"]) > 0 for _, _, v in
+                                        rosgraph.diagnostic_statuses(fp.diag, "controller_node/slew")), 30)
+    assert "clipped" in ctrl.output()
+
+
+def test_realtime_plant_and_controller_track_a_step(start_node, graph):
+    truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
+    graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
+    ctrl = start_node("drillarm_control", "controller_node",
+                      {"scenario": "step_slew", "controller": "pltv_mpc", "clock_mode": "realtime",
+                       "stale_timeout_s": 0.5})
+    assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 180, alive=[ctrl]), ctrl.output()
+    plant = start_node("drillarm_plant", "plant_node",
+                       {"scenario": "step_slew", "clock_mode": "realtime", "duration_s": 2.0,
+                        "exit_at_end": True, "wait_for_subscribers": 2})
+    assert graph.spin_until(lambda: not plant.running(), 120, alive=[ctrl]), plant.output()
+    graph.spin_for(0.5)
+    assert plant.returncode == 0
+    y = [cv.named_vector_values(m)["position"] for m in truth]
+    stamps = [cv.stamp_to_ns(m.header.stamp) for m in truth]
+    assert len(y) == 2000 and all(b - a == PERIOD_NS for a, b in zip(stamps, stamps[1:], strict=False))
+    # 0.2 -> 0.3 rad step at 0.2 s: reached within 10 % of the step by the end (loose: wall-clock
+    # jitter on a loaded machine is real in this mode)
+    assert y[0] == 0.2 and abs(y[-1] - 0.3) < 0.01, (y[0], y[-1])
+
+
 @pytest.mark.parametrize("params, reason", [
     ({"slew.mpc.Nc": 20}, r"Nc must be <= Np"),
     ({"slew.mpc.Q": -1.0}, r"weight Q must be a finite number >= 0"),
