@@ -261,5 +261,7 @@ def test_parameter_file_of_the_config_layout_loads_as_is(start_node, graph):
     p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew"}, params_files=[path])
     assert p.wait_for_output(r"controller pid \(pid\) on slew", 180), p.output()
     expect = {f"slew.pid.{k}": getattr(cfg.axis("slew").get("pid"), k) for k in ("Kp", "Ki", "Kd")}
-    got = graph.get_parameters("/controller_node", [*expect, "kind"])
-    assert got == {**expect, "kind": "pid"}
+    got = graph.get_parameters("/controller_node", [*expect, "kind", "controller"])
+    assert got == {**expect, "kind": "pid", "controller": "pid"}
+    res = graph.set_parameters("/controller_node", {"controller": "pltv_mpc"})
+    assert not res[0].successful and "run time" in res[0].reason

@@ -113,6 +113,7 @@ class _Axis:
         self.deadline_misses = 0
         self.resets = 0
         self.repeated = 0
+        self.off_grid = 0
         self.solve_sum = 0.0
         self.solve_max = 0.0
         self.last_diag: dict = {}
@@ -184,11 +185,13 @@ class ControllerNode(Node):
         self.period_ns = int(round(1e9 / self.rate_hz))
         self.stale_timeout_s = P("stale_timeout_s", 0.05, "no fresh sensor/pressure sample for this long "
                                  "(wall) -> 0 A and ERROR, s", read_only=False, frange=(1e-4, 3600.0))
+        # not read-only so that the resolved values can be shown; run-time changes are refused
         ctrl_name = P("controller", "", "named configuration (" + ", ".join(list_configs()) + ") or a YAML "
-                      "path; empty = config_name/kind from a parameter file, else pltv_mpc")
-        kind = P("kind", "", "controller kind of a parameter file (eso_mpc, pid, adrc); empty = the "
-                 "configuration's")
-        cfg_name = P("config_name", "", "name of the configuration in a parameter file (informational)")
+                      "path; empty = config_name/kind from a parameter file, else pltv_mpc. Set at start "
+                      "only", read_only=False)
+        kind = P("kind", "", "controller kind (eso_mpc, pid, adrc), e.g. from a parameter file; empty = the "
+                 "configuration's. Set at start only", read_only=False)
+        cfg_name = P("config_name", "", "name of the configuration (from a parameter file)", read_only=False)
         P("description", "", "description of the configuration (informational)")
         if kind and kind not in KINDS:
             raise ParameterError(f"parameter kind must be one of {KINDS}, got {kind!r}")
@@ -206,7 +209,10 @@ class ControllerNode(Node):
         except ValueError as exc:
             raise ParameterError(f"parameter controller: {exc}") from None
         self.kind = base.kind
-        self.config_label = cfg_name or base.name
+        self.config_label = (cfg_name or base.name) if not ctrl_name else base.name
+        self.set_parameters([Parameter("controller", value=ctrl_name or self.config_label),
+                             Parameter("kind", value=self.kind),
+                             Parameter("config_name", value=self.config_label)])
         missing = [a for a in self.axes if a not in base.axes]
         if missing:
             raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} of "
@@ -355,6 +361,12 @@ class ControllerNode(Node):
         """
         ax.answered_ns = max(ax.answered_ns, ns)
         t_ref = ns - (self._origin_ns or 0)
+        if self.clock_mode == "lockstep" and t_ref % self.period_ns:
+            ax.off_grid += 1  # the plant's period is not 1/rate_hz: the loop is not the offline one
+            if ax.off_grid == 1:
+                self.get_logger().warning(f"{ax.name}: sample stamp {ns} ns is not a multiple of the "
+                                          f"control period {self.period_ns} ns: set rate_hz = 1/period_s "
+                                          "of the plant")
         ref = self._reference(ax, t_ref)
         if ref.min() < ax.y_min or ref.max() > ax.y_max:
             ref = np.clip(ref, ax.y_min, ax.y_max)
@@ -474,7 +486,7 @@ class ControllerNode(Node):
                 level, msg = "ERROR", ax.bad + ": valve command 0 A"
             elif ax.steps == 0:
                 level, msg = "WARN", "waiting for samples"
-            elif status not in ("ok", None) or ax.clipped or ax.nonfinite_out:
+            elif status not in ("ok", None) or ax.clipped or ax.nonfinite_out or ax.off_grid:
                 level, msg = "WARN", f"controller status {status}"
             else:
                 level, msg = "OK", "ok"
@@ -488,7 +500,8 @@ class ControllerNode(Node):
                  "deadline_misses": ax.deadline_misses, "rejected_inputs": ax.rejected,
                  "stale_events": ax.stale, "reference_clipped": ax.clipped,
                  "nonfinite_outputs": ax.nonfinite_out, "resets": ax.resets,
-                 "repeated_samples": ax.repeated, "last_command_A": float(ax.last_u)}))
+                 "repeated_samples": ax.repeated, "off_grid_samples": ax.off_grid,
+                 "last_command_A": float(ax.last_u)}))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
 
 
