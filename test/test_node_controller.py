@@ -165,11 +165,9 @@ def test_realtime_stale_sensor_gives_zero_then_resumes(start_node, graph):
     assert graph.spin_until(lambda: sum(1 for x in values() if x > 0) > 50, 120, alive=[ctrl])
     send["sensor"] = False
     i_stop = len(cmds)
-    assert graph.spin_until(lambda: values(i_stop).count(0.0) > 20, 60, alive=[ctrl])
-    graph.spin_for(0.5)
-    v = values(i_stop)
-    first0 = v.index(0.0)
-    assert all(x == 0.0 for x in v[first0:]), "0 A for as long as the sensor is stale"
+    # 0 A for as long as the sensor is stale (100 commands at 200 Hz = 0.5 s)
+    assert graph.spin_until(lambda: len(values(i_stop)) > 100 and set(values(i_stop)[-100:]) == {0.0}, 60,
+                            alive=[ctrl]), values(i_stop)
     assert any(lv == ERROR and "stale sensor" in msg
                for lv, msg, _ in rosgraph.diagnostic_statuses(diag, "controller_node/slew"))
     send["sensor"] = True

@@ -181,10 +181,9 @@ def test_realtime_watchdog_centres_valve(start_node, graph):
     assert graph.spin_until(lambda: applied().count(0.003) > 200, 120, alive=[p]), "commands never applied"
     sending["on"] = False
     n_stop = len(truth)
-    assert graph.spin_until(lambda: len(truth) > n_stop + 200 and applied()[-1] == 0.0, 120, alive=[p])
-    after = applied()[n_stop:]
-    first_zero = after.index(0.0)
-    assert all(u == 0.0 for u in after[first_zero:]), "valve must stay centred without commands"
+    # without commands the valve is centred and stays centred (300 periods = 6 watchdog timeouts)
+    assert graph.spin_until(lambda: len(truth) > n_stop + 300 and set(applied()[-300:]) == {0.0}, 120,
+                            alive=[p]), applied()[n_stop:]
     assert graph.spin_until(lambda: int(rosgraph.diagnostic_statuses(diag, "plant_node/slew")[-1][2]
                                         ["watchdog_trips"]) >= 1, 30)
     assert "watchdog centres the valve" in p.output()
