@@ -36,6 +36,9 @@ overruns) with the latest command held (ZOH), publishing each period's samples. 
 time ``t0_wall + t_k`` (t0_wall = system time at the start), so t_k = stamp - first stamp.
 The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
 
+Ground truth stamped t_k holds the true state at t_k and the current applied over the
+period that ended at t_k, [t_(k-1), t_k] (``Plant.truth()``).
+
 Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in real time):
 one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
 late_commands, watchdog_trips, applied_current_A) and one for the node (mode, periods,
