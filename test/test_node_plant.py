@@ -141,26 +141,31 @@ def test_lockstep_rejects_nan_and_clamps(start_node, graph):
     assert node["periods"] == str(n) and node["controller_losses"] == "0"
 
 
-def test_lockstep_controller_lost_centres_valve_and_free_runs(start_node, graph):
-    # answers the first 100 samples with +5 mA, then goes silent
-    r = Responder(graph, ("slew",), lambda a, k: 0.005 if k < 100 else None)
+def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node, graph):
+    # +5 mA for the first 100 samples, silent for 300 (lost), then -3 mA again (back)
+    def policy(a, k):
+        return 0.005 if k < 100 else None if k < 400 else -0.003
+    r = Responder(graph, ("slew",), policy)
     p = start_node("drillarm_plant", "plant_node",
                    plant_params(scenario="step_slew", duration_s=0.8, lockstep_timeout_s=0.5))
     assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
     graph.spin_for(0.3)
     assert p.returncode == 0
-    assert "controller lost" in p.output()
+    assert "controller lost" in p.output() and "lockstep resumed" in p.output()
     truth = r.truth["slew"]
     assert len(truth) == 800 and [ns for ns, _ in truth] == [k * PERIOD_NS for k in range(800)]
     applied = [v["applied_current"] for _, v in truth]
     assert applied[1:101] == [0.005] * 100
-    assert applied[101:] == [0.0] * 699          # valve centred after the loss
+    assert applied[101:401] == [0.0] * 300       # valve centred after the loss, free run goes on
+    # commands again: held as they come (the first may miss a free-run tick), then lockstep
+    j = applied.index(-0.003)
+    assert 401 <= j <= 420 and set(applied[401:j]) <= {0.0} and applied[j:] == [-0.003] * (800 - j)
     vel = [v["velocity"] for _, v in truth]
-    assert vel[100] > 0 and abs(vel[-1]) < 0.1 * vel[100]   # the arm stops in free run
-    node = rosgraph.diagnostic_statuses(r.diag, "plant_node")[-1][2]
-    assert node["controller_losses"] == "1" and node["mode"] == "ended"
-    assert any(lv == 2 and msg.startswith("controller lost") for lv, msg, _ in
-               rosgraph.diagnostic_statuses(r.diag, "plant_node"))
+    assert vel[100] > 0 and abs(vel[400]) < 0.1 * vel[100]   # the arm stopped in free run
+    assert vel[-1] < 0                                       # and follows the controller again
+    statuses = rosgraph.diagnostic_statuses(r.diag, "plant_node")
+    assert statuses[-1][2]["controller_losses"] == "1" and statuses[-1][2]["mode"] == "ended"
+    assert any(lv == 2 and msg.startswith("controller lost") for lv, msg, _ in statuses)
 
 
 def test_realtime_watchdog_centres_valve(start_node, graph):
