@@ -231,3 +231,19 @@ def test_invalid_parameter_refused_at_runtime(start_node, graph):
     assert res[0].successful
     assert graph.get_parameters("/plant_node", ["watchdog_timeout_s"])["watchdog_timeout_s"] == 0.2
     assert p.running()
+
+
+def test_parameter_file_with_nested_sections(start_node, graph, tmp_path):
+    path = tmp_path / "plant.yaml"
+    path.write_text("plant_node:\n  ros__parameters:\n    scenario: bolt_pattern\n"
+                    "    wait_for_subscribers: 5\n"
+                    "    sensors:\n      encoder_bits: 16\n      dropout_mode: invalid\n"
+                    "    plant:\n      friction_scale: 2.0\n      p_s: 8.0e+6\n")
+    p = start_node("drillarm_plant", "plant_node", params_files=[path])
+    assert p.wait_for_output(r"waiting for 5 subscriber", 120), p.output()
+    got = graph.get_parameters("/plant_node", ["sensors.encoder_bits", "sensors.dropout_mode",
+                                               "sensors.pressure_noise_pa", "plant.friction_scale",
+                                               "plant.J_t_scale", "plant.p_s"])
+    # given values win; the others keep the scenario's settings (bolt_pattern: noise, J_t +20 %)
+    assert got == {"sensors.encoder_bits": 16, "sensors.dropout_mode": "invalid",
+                   "sensors.pressure_noise_pa": 2.0e4, "plant.friction_scale": 2.0, "plant.J_t_scale": 1.2, "plant.p_s": 8.0e6}
