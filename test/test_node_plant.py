@@ -246,4 +246,5 @@ def test_parameter_file_with_nested_sections(start_node, graph, tmp_path):
                                                "plant.J_t_scale", "plant.p_s"])
     # given values win; the others keep the scenario's settings (bolt_pattern: noise, J_t +20 %)
     assert got == {"sensors.encoder_bits": 16, "sensors.dropout_mode": "invalid",
-                   "sensors.pressure_noise_pa": 2.0e4, "plant.friction_scale": 2.0, "plant.J_t_scale": 1.2, "plant.p_s": 8.0e6}
+                   "sensors.pressure_noise_pa": 2.0e4, "plant.friction_scale": 2.0, "plant.J_t_scale": 1.2,
+                   "plant.p_s": 8.0e6}
