@@ -263,3 +263,14 @@ def test_parameter_file_of_the_config_layout_loads_as_is(start_node, graph):
     assert got == {**expect, "kind": "pid", "controller": "pid"}
     res = graph.set_parameters("/controller_node", {"controller": "pltv_mpc"})
     assert not res[0].successful and "run time" in res[0].reason
+
+
+def test_parameter_file_that_inherits_gives_only_the_differences(start_node, graph, tmp_path):
+    path = tmp_path / "my_tuned.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    config_name: my_tuned\n    inherits: pid\n"
+                    "    slew:\n      pid: {Kp: 55.0}\n")
+    base = load_config("pid").axis("slew").get("pid")
+    p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew"}, params_files=[path])
+    assert p.wait_for_output(r"controller my_tuned \(pid\) on slew", 180), p.output()
+    got = graph.get_parameters("/controller_node", ["slew.pid.Kp", "slew.pid.Ki", "slew.pid.Kd", "kind"])
+    assert got == {"slew.pid.Kp": 55.0, "slew.pid.Ki": base.Ki, "slew.pid.Kd": base.Kd, "kind": "pid"}

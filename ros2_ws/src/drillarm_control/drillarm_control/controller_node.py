@@ -187,11 +187,13 @@ class ControllerNode(Node):
                                  "(wall) -> 0 A and ERROR, s", read_only=False, frange=(1e-4, 3600.0))
         # not read-only so that the resolved values can be shown; run-time changes are refused
         ctrl_name = P("controller", "", "named configuration (" + ", ".join(list_configs()) + ") or a YAML "
-                      "path; empty = config_name/kind from a parameter file, else pltv_mpc. Set at start "
-                      "only", read_only=False)
+                      "path; empty = from a parameter file (inherits, else config_name if shipped, else the "
+                      "kind's default), else pltv_mpc. Set at start only", read_only=False)
         kind = P("kind", "", "controller kind (eso_mpc, pid, adrc), e.g. from a parameter file; empty = the "
                  "configuration's. Set at start only", read_only=False)
         cfg_name = P("config_name", "", "name of the configuration (from a parameter file)", read_only=False)
+        inherits = P("inherits", "", "base configuration of a parameter file that gives only what differs "
+                     "(shipped name or absolute path); its values are the defaults")
         P("description", "", "description of the configuration (informational)")
         if kind and kind not in KINDS:
             raise ParameterError(f"parameter kind must be one of {KINDS}, got {kind!r}")
@@ -200,6 +202,11 @@ class ControllerNode(Node):
                 base = load_config(ctrl_name)
                 if kind and kind != base.kind:
                     raise ParameterError(f"parameter kind={kind!r} contradicts controller={ctrl_name!r} "
+                                         f"(kind {base.kind!r})")
+            elif inherits:
+                base = load_config(inherits)
+                if kind and kind != base.kind:
+                    raise ParameterError(f"parameter kind={kind!r} contradicts inherits={inherits!r} "
                                          f"(kind {base.kind!r})")
             elif kind:
                 same = cfg_name in list_configs() and load_config(cfg_name).kind == kind
