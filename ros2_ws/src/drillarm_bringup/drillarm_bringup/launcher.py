@@ -78,7 +78,7 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
         log_path=logs / "plant_node.log")
     controller = NodeProcess(
         "controller_node", "drillarm_control", "controller_node",
-        params={**common, "scenario": spec.scenario, "controller": spec.controller,
+        params={**common, "scenario": spec.scenario, "controller": spec.controller, "clock_mode": spec.mode,
                 "rate_hz": 1.0 / spec.period_s, **spec.controller_params},
         params_files=list(spec.params_files), log_path=logs / "controller_node.log")
     recorder = NodeProcess(
