@@ -283,7 +283,7 @@ def test_shipped_configs_load_and_build_both_axes():
             assert c.preview >= 0
             flat = flatten_axis(cfg, axis)
             assert all(k.startswith(axis + ".") and k.count(".") == 2 for k in flat)
-    pl = load_config("pltv_mpc")
+    pl = load_config("pltv_mpc_paper")  # the paper's optimum (pltv_mpc is the PSO-tuned set)
     assert pl.axis("slew").get("mpc").Np == 10 and pl.axis("slew").get("mpc").Q == 2e12
 
 

@@ -14,6 +14,20 @@ layout, so ``controller_node`` can load it with ``--params-file``::
 
 ROS flattens nested keys with dots, so the node sees flat parameters per axis like
 ``slew.mpc.Np`` (:func:`flatten_axis` / :func:`config_from_parameters` convert both ways).
+
+Inheritance: a file may say ``inherits: <base>`` inside ``ros__parameters`` and then give only
+what differs; the base's mapping is deep-merged under it per axis section and key (a key of
+the child replaces the base's, everything else comes from the base). ``<base>`` is a shipped
+configuration name or a YAML path (relative paths from the child's folder); bases may inherit
+in turn. ``kind`` may be omitted (inherited) but must not contradict the base; ``config_name``
+and ``description`` are the child's own. An unknown base or a cycle raises ValueError with the
+chain. So a tuned file holds only its tuned values and follows its base when that changes::
+
+    /**:
+      ros__parameters:
+        config_name: pltv_mpc
+        inherits: ltv_mpc
+        slew: {mpc: {Np: 9, Nc: 9, Q: 1.7e+15, R: 9.5e+4, S: 1024.0}}
 Values are SI (A, s, rad or m) except the MPC weights, which act on y in rad or m and u
 in mA (SPEC 4.2), and the baseline gains, which are the paper's numbers with u in mA.
 
@@ -45,6 +59,9 @@ from .standstill import StandstillParams
 
 CONFIG_DIR = Path(__file__).resolve().parent / "config"
 KINDS: tuple[str, ...] = ("eso_mpc", "pid", "adrc")
+INHERITS = "inherits"
+"""Top-level key (inside ros__parameters) naming the base configuration of a file."""
+_TOP_LEVEL = ("config_name", "kind", "description", INHERITS, "slew", "pitch")
 
 
 @dataclass(frozen=True)
@@ -180,6 +197,8 @@ class ControllerConfig:
     kind: str
     axes: dict
     description: str = ""
+    inherits: str = ""
+    """Base configuration the file inherited from ('' = none); informational, the axes are merged."""
 
     def axis(self, axis: str) -> AxisConfig:
         check_axis(axis)
@@ -188,20 +207,101 @@ class ControllerConfig:
         return self.axes[axis]
 
 
-def parse_config(data: Any, source: str = "<config>") -> ControllerConfig:
-    """Validate a configuration mapping (the ros__parameters content, or the whole file)."""
+def _unwrap(data: Any) -> Any:
+    """The ros__parameters body of a parameter-file mapping (or the mapping itself)."""
     if isinstance(data, dict) and len(data) == 1 and isinstance(next(iter(data.values())), dict) \
             and "ros__parameters" in next(iter(data.values())):
-        data = next(iter(data.values()))["ros__parameters"]
+        return next(iter(data.values()))["ros__parameters"]
+    return data
+
+
+def _base_path(ref: Any, source: str) -> Path:
+    """File of the base named by ``inherits: ref`` in ``source``."""
+    if not isinstance(ref, str) or not ref.strip():
+        raise ValueError(f"{source}: {INHERITS} must name a configuration, got {ref!r}")
+    p = Path(ref)
+    if not p.suffix and len(p.parts) == 1:
+        path = CONFIG_DIR / f"{ref}.yaml"
+        if not path.exists():
+            raise ValueError(f"{source}: {INHERITS}: unknown base configuration {ref!r}; "
+                             f"shipped: {list_configs()}")
+        return path.resolve()
+    if not p.is_absolute():
+        src = Path(source)
+        p = (src.parent if src.suffix else Path.cwd()) / p
+    if not p.exists():
+        raise ValueError(f"{source}: {INHERITS}: base configuration file not found: {p}")
+    return p.resolve()
+
+
+def _merge(base: dict, child: dict, source: str, base_name: str) -> dict:
+    """Deep merge per axis section and key (child wins); kind must agree."""
+    out = {k: v for k, v in base.items() if k in ("kind", "slew", "pitch")}
+    kind = child.get("kind", base.get("kind"))
+    if "kind" in child and base.get("kind") is not None and child["kind"] != base.get("kind"):
+        raise ValueError(f"{source}: kind {child['kind']!r} contradicts its base {base_name!r} "
+                         f"(kind {base.get('kind')!r})")
+    out["kind"] = kind
+    for key in ("config_name", "description"):
+        if key in child:
+            out[key] = child[key]
+    for axis in ("slew", "pitch"):
+        if axis not in child:
+            continue
+        ca, ba = child[axis], out.get(axis, {})
+        if not isinstance(ca, dict) or not isinstance(ba, dict):
+            raise ValueError(f"{source}: {axis} must be a mapping")
+        merged = {sec: dict(v) if isinstance(v, dict) else v for sec, v in ba.items()}
+        for sec, vals in ca.items():
+            if vals is None:
+                continue
+            if not isinstance(vals, dict) or not isinstance(merged.get(sec, {}), dict):
+                raise ValueError(f"{source}: {axis}.{sec} must be a mapping, got {type(vals).__name__}")
+            merged[sec] = {**merged.get(sec, {}), **vals}
+        out[axis] = merged
+    return out
+
+
+def resolve_inheritance(data: Any, source: str = "<config>", _chain: tuple[str, ...] = ()) -> Any:
+    """The ros__parameters body of ``data`` with its ``inherits`` chain merged in (no ``inherits`` key).
+
+    ValueError for an unknown base, a missing file, a cycle (the chain is in the message) or a
+    kind that contradicts the base.
+    """
+    body = _unwrap(data)
+    if not isinstance(body, dict) or INHERITS not in body:
+        return body
+    path = _base_path(body[INHERITS], source)
+    chain = _chain or (str(Path(source).resolve()) if Path(source).suffix else source,)
+    if str(path) in chain:
+        names = " -> ".join(Path(c).stem for c in (*chain, str(path)))
+        raise ValueError(f"{source}: {INHERITS} cycle: {names}")
+    with open(path, encoding="utf-8") as fh:
+        base_raw = yaml.safe_load(fh)
+    base = resolve_inheritance(base_raw, str(path), (*chain, str(path)))
+    if not isinstance(base, dict):
+        raise ValueError(f"{path}: a configuration must be a mapping")
+    child = {k: v for k, v in body.items() if k != INHERITS}
+    merged = _merge(base, child, source, str(body[INHERITS]))
+    merged.setdefault("description", "")
+    merged["__inherits__"] = str(body[INHERITS])
+    return merged
+
+
+def parse_config(data: Any, source: str = "<config>") -> ControllerConfig:
+    """Validate a configuration mapping (the ros__parameters content, or the whole file);
+    an ``inherits`` key is resolved first (:func:`resolve_inheritance`)."""
+    data = resolve_inheritance(data, source)
     if not isinstance(data, dict):
         raise ValueError(f"{source}: a configuration must be a mapping")
+    data = dict(data)
+    inherits = str(data.pop("__inherits__", ""))
     kind = data.get("kind")
     if kind not in KINDS:
         raise ValueError(f"{source}: kind must be one of {KINDS}, got {kind!r}")
-    allowed = {"config_name", "kind", "description", "slew", "pitch"}
-    unknown = sorted(set(data) - allowed)
+    unknown = sorted(set(data) - set(_TOP_LEVEL))
     if unknown:
-        raise ValueError(f"{source}: unknown top-level key(s) {unknown}; allowed: {sorted(allowed)}")
+        raise ValueError(f"{source}: unknown top-level key(s) {unknown}; allowed: {sorted(_TOP_LEVEL)}")
     name = data.get("config_name", Path(source).stem)
     axes = {}
     for axis in ("slew", "pitch"):
@@ -224,7 +324,7 @@ def parse_config(data: Any, source: str = "<config>") -> ControllerConfig:
     if not axes:
         raise ValueError(f"{source}: no axis section (slew / pitch)")
     return ControllerConfig(name=str(name), kind=kind, axes=axes,
-                            description=str(data.get("description", "")))
+                            description=str(data.get("description", "")), inherits=inherits)
 
 
 def list_configs() -> list[str]:
@@ -260,16 +360,33 @@ def flatten_axis(config: ControllerConfig, axis: str) -> dict[str, Any]:
     return out
 
 
-def config_from_parameters(params: dict[str, Any], kind: str, name: str = "ros") -> ControllerConfig:
-    """Inverse of :func:`flatten_axis`: flat 'axis.section.key' parameters -> validated config."""
+def config_from_parameters(params: dict[str, Any], kind: str, name: str = "ros",
+                           inherits: str | Path | None = None) -> ControllerConfig:
+    """Inverse of :func:`flatten_axis`: flat 'axis.section.key' parameters -> validated config.
+
+    inherits (or a flat ``inherits`` entry in ``params``): base configuration whose flat values
+    are taken for every key ``params`` does not give (the node path of an inheriting file).
+    """
+    params = dict(params)
+    inherits = inherits or params.pop(INHERITS, None) or None
+    params.pop(INHERITS, None)
+    flat: dict[str, Any] = {}
+    if inherits:
+        base = load_config(inherits)
+        if base.kind != kind:
+            raise ValueError(f"{name}: kind {kind!r} contradicts its base {base.name!r} (kind {base.kind!r})")
+        for a in base.axes:
+            flat.update(flatten_axis(base, a))
+    flat.update(params)
     data: dict[str, Any] = {"kind": kind, "config_name": name}
-    for key, value in params.items():
+    for key, value in flat.items():
         parts = key.split(".")
         if len(parts) != 3:
             raise ValueError(f"parameter {key!r} is not of the form <axis>.<section>.<key>")
         axis, sec, k = parts
         data.setdefault(axis, {}).setdefault(sec, {})[k] = value
-    return parse_config(data, name)
+    cfg = parse_config(data, name)
+    return replace(cfg, inherits=str(inherits)) if inherits else cfg
 
 
 def make_controller(axis: str, config: str | Path | ControllerConfig, plant_params=None,

@@ -1,32 +1,11 @@
-# PLTV-MPC: ESO + LTV-MPC with friction feedforward (SPEC 4.1-4.2), the paper's optimum
-# (Np, Nc, Q, R, S) = (10, 3, 2e12, 8e4, 1100) until PSO tuning lands (SPEC 4.3).
-# Weights act on y in rad (slew) or m (pitch) and on u, du in mA (SPEC 4.2); other values SI.
-# Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
-# weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
-# separate pitch Q was needed (PSO may still find one).
-# Friction sgn() regularisation eps (output units): 2e-2 rad/s slew (gear), 1e-2 m/s pitch: a
-# ramp over about the Stribeck velocity; the sharper default v_f/10 tracked slightly worse.
-# Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
-# deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
-# law leaves a residual band that swallows it and the held axis creeps (see standstill.py).
-# Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
-# the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
-# target with the friction model's breakaway force F_s, small offsets are nudged away.
-# ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
+# PROVISIONAL until the PSO run lands: the paper's optimum on top of ltv_mpc.
 /**:
   ros__parameters:
     config_name: pltv_mpc
+    inherits: ltv_mpc
     kind: eso_mpc
-    description: "ESO + LTV-MPC + friction feedforward, paper's optimum weights"
+    description: "PROVISIONAL"
     slew:
-      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
-      eso: {w0: 100.0}
-      friction: {mode: reference, eps: 2.0e-2, clip_fraction: 0.25}
-      deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0}
     pitch:
-      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
-      eso: {w0: 100.0}
-      friction: {mode: reference, eps: 1.0e-2, clip_fraction: 0.25}
-      deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0}

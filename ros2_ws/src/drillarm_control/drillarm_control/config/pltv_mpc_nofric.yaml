@@ -1,33 +1,15 @@
-# PLTV-MPC without friction compensation (SPEC 7, Tables 4-5): identical to pltv_mpc except
-# friction.mode = off: no friction feedforward (the ESO alone absorbs friction) and no breakaway
-# force F_s for the standstill hold (no slip re-centring, no nudges).
-# Weights act on y in rad (slew) or m (pitch) and on u, du in mA (SPEC 4.2); other values SI.
-# Pitch keeps the paper's Q = 2e12 per m^2: SPEC 4.2a warns that weights balanced for rad are
-# weak for m, but on this plant Q = 2e12 already tracks the cylinder to ~1e-5 m MEAE, so no
-# separate pitch Q was needed (PSO may still find one).
-# Friction sgn() regularisation eps (output units): 2e-2 rad/s slew (gear), 1e-2 m/s pitch: a
-# ramp over about the Stribeck velocity; the sharper default v_f/10 tracked slightly worse.
-# Dead zone: 'hard' (exact inverse of the identified overlap). The standstill hold must
-# deliver the tiny leakage make-up flow exactly (pitch ~0.02 mA beyond the overlap); a smooth
-# law leaves a residual band that swallows it and the held axis creeps (see standstill.py).
-# Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
-# the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
-# target with the friction model's breakaway force F_s, small offsets are nudged away.
-# ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
+# PLTV-MPC without friction compensation (SPEC 7, Tables 4-5): pltv_mpc (the PSO-tuned set) with
+# exactly one change, friction.mode = off on both axes: no friction feedforward (the ESO alone
+# absorbs friction) and no breakaway force F_s for the standstill hold (no slip re-centring, no
+# nudges). Everything else, the tuned weights included, is inherited from pltv_mpc.yaml.
+# ROS 2 parameter-file layout; inherits: the values below override pltv_mpc.yaml per key.
 /**:
   ros__parameters:
     config_name: pltv_mpc_nofric
+    inherits: pltv_mpc
     kind: eso_mpc
     description: "PLTV-MPC without friction feedforward (SPEC 7 ablation)"
     slew:
-      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
-      eso: {w0: 100.0}
-      friction: {mode: "off", eps: 2.0e-2, clip_fraction: 0.25}
-      deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      friction: {mode: "off"}
     pitch:
-      mpc: {Np: 10, Nc: 3, Q: 2.0e+12, R: 8.0e+4, S: 1100.0, rho: 1.0e+15, du_max: 0.005}
-      eso: {w0: 100.0}
-      friction: {mode: "off", eps: 1.0e-2, clip_fraction: 0.25}
-      deadzone: {mode: hard, width: 1.0e-4}
-      standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      friction: {mode: "off"}
