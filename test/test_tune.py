@@ -1,4 +1,7 @@
-"""PSO tuning on the real closed loop (SPEC 4.3, 4.4): objective, CLI, outputs, backends, shipped sets."""
+"""PSO tuning on the real closed loop (SPEC 4.3, 4.4): objective, CLI, outputs, backends, shipped sets.
+
+The objective is the sum over the tuning cases of each axis (the step test and the small-signal
+precision case, objective.TUNING_CASES), each normalised by the untuned ltv_mpc on its own case."""
 
 from __future__ import annotations
 
@@ -17,7 +20,9 @@ from drillarm_control.configs import (
 )
 from drillarm_control.objective import (
     FINAL_ERROR_FLOOR,
+    TUNING_CASES,
     TUNING_SCENARIO,
+    CaseSumObjective,
     ClosedLoopObjective,
     make_objective,
     mpc_space,
@@ -35,13 +40,12 @@ PAPER_OPTIMUM = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}  # SPEC 4.
 
 
 def _norm_config() -> str:
-    # SPEC 4.3: normalise by the untuned controller (ltv_mpc); pltv_mpc until that file is shipped
-    return "ltv_mpc" if "ltv_mpc" in list_configs() else "pltv_mpc"
+    return "ltv_mpc"  # SPEC 4.3: normalise by the untuned controller
 
 
 @pytest.fixture(scope="module")
 def slew_objective():
-    return make_objective("slew", "pltv_mpc", norm_config=_norm_config())
+    return make_objective("slew", "ltv_mpc", norm_config=_norm_config())
 
 
 # ---------------------------------------------------------------------------- the loop and J
@@ -57,27 +61,42 @@ def test_objective_loop_equals_the_offline_simulator(axis, config):
     np.testing.assert_array_equal(out.u, tr.u)
 
 
-def test_improved_objective_is_normalised_by_the_untuned_controller(slew_objective):
+def test_default_cases_are_the_step_test_and_the_precision_case(slew_objective):
+    obj, info = slew_objective
+    assert isinstance(obj, CaseSumObjective)
+    assert obj.scenarios == TUNING_CASES["slew"] == ("step_slew", "tune_slew")
+    assert TUNING_SCENARIO["slew"] in obj.scenarios
+    for c in obj.cases:
+        assert c.axis == "slew" and c.base == obj.base
+
+
+def test_improved_objective_is_normalised_per_case_by_the_untuned_controller(slew_objective):
     from dataclasses import replace
 
     obj, info = slew_objective
     w = objective_weights().weights
-    assert obj.weights == pytest.approx(w) and sum(w) == pytest.approx(1.0)
-    t = info["norm_terms"]
-    assert t["ITAE"] > 0 and 0 < t["U2"] < 0.020**2 * 3.0 and t["E_T"] >= 0  # U2 in A^2 s over 3 s
-    # J of the normalising controller itself is the sum of the weights: 1
-    assert obj.cost_of_terms(t) == pytest.approx(1.0, rel=1e-12)
-    expected = 1.0
-    # a final error below the sensor resolution counts as the resolution: no reward below it
+    assert info["norm_config"] == "ltv_mpc"
     floor = FINAL_ERROR_FLOOR["slew"]
-    assert obj.final_floor == floor
-    tiny = obj.cost_of_terms({**t, "E_T": 0.0})
-    assert tiny == pytest.approx(w[0] + w[1] + w[2] * floor / max(t["E_T"], floor), rel=1e-12)
-    assert obj.cost_of_terms({**t, "E_T": 10 * floor}) > tiny
+    for case, ci in zip(obj.cases, info["cases"], strict=True):
+        assert case.weights == pytest.approx(w) and sum(w) == pytest.approx(1.0)
+        t = ci["norm_terms"]
+        assert t["ITAE"] > 0 and 0 < t["U2"] < 0.020**2 * 3.0 and t["E_T"] >= 0  # U2 in A^2 s over 3 s
+        # J of the normalising controller on its own case is the sum of the weights: 1
+        assert case.cost_of_terms(t) == pytest.approx(1.0, rel=1e-12)
+        # a final error below the sensor resolution counts as the resolution: no reward below it
+        assert case.final_floor == floor
+        tiny = case.cost_of_terms({**t, "E_T": 0.0})
+        assert tiny == pytest.approx(w[0] + w[1] + w[2] * floor / max(t["E_T"], floor), rel=1e-12)
+        assert case.cost_of_terms({**t, "E_T": 10 * floor}) > tiny
+    # the precision case is a different test: its ITAE normaliser is orders of magnitude smaller
+    assert info["cases"][1]["norm_terms"]["ITAE"] < 0.1 * info["cases"][0]["norm_terms"]["ITAE"]
+    # the untuned controller's own values score J = number of cases (1 per case)
     norm = load_config(info["norm_config"])
     own = {k: getattr(norm.axis("slew").get("mpc"), k) for k in PAPER_OPTIMUM}
-    ev = replace(obj, base=norm).evaluate(own)
-    assert ev["complete"] and ev["cost"] == pytest.approx(expected, rel=1e-12)
+    ev = obj.with_base(norm).evaluate(own)
+    assert ev["complete"] and ev["cost"] == pytest.approx(2.0, rel=1e-12)
+    assert [c["cost"] for c in ev["cases"]] == pytest.approx([1.0, 1.0], rel=1e-12)
+    assert replace(obj.cases[0], base=norm).evaluate(own)["cost"] == pytest.approx(1.0, rel=1e-12)
 
 
 def test_early_stop_returns_a_lower_bound_above_the_bound(slew_objective):
@@ -85,9 +104,13 @@ def test_early_stop_returns_a_lower_bound_above_the_bound(slew_objective):
     p = {"Np": 15, "Nc": 5, "Q": 2e14, "R": 8e4, "S": 600.0}
     full = obj.evaluate(p)
     assert full["complete"]
-    cut = obj.evaluate(p, bound=0.3 * full["cost"])
-    assert cut["reason"] == "bound"
-    assert 0.3 * full["cost"] < cut["cost"] <= full["cost"]
+    c1, c2 = (c["cost"] for c in full["cases"])
+    assert full["cost"] == pytest.approx(c1 + c2, rel=1e-12)
+    # a bound inside the first case stops there; one inside the second case stops in the second
+    for bound, n_cases in ((0.3 * c1, 1), (c1 + 0.3 * c2, 2)):
+        cut = obj.evaluate(p, bound=bound)
+        assert cut["reason"] == "bound" and len(cut["cases"]) == n_cases
+        assert bound < cut["cost"] <= full["cost"]
     # a bound the particle stays under changes nothing
     assert obj.evaluate(p, bound=2.0 * full["cost"])["cost"] == full["cost"]
 
@@ -96,7 +119,8 @@ def test_diverging_particle_gets_the_finite_penalty_not_a_crash(slew_objective):
     obj, _ = slew_objective
     from dataclasses import replace
 
-    strict = replace(obj, divergence_factor=0.05, penalty=777.0)  # any real step response exceeds it
+    # any real step response exceeds 0.05 x the step height
+    strict = CaseSumObjective(tuple(replace(c, divergence_factor=0.05, penalty=777.0) for c in obj.cases))
     ev = strict.evaluate(PAPER_OPTIMUM)
     assert ev["cost"] == 777.0 and ev["reason"] == "diverged" and not ev["complete"]
 
@@ -109,6 +133,14 @@ def test_bad_objective_settings_rejected(slew_objective):
         ClosedLoopObjective("ise", "slew", obj.base, "step_slew")
     with pytest.raises(ValueError, match="unknown parameter"):
         mpc_space(overrides={"P": (1.0, 2.0)})
+    with pytest.raises(ValueError, match="at least one case"):
+        CaseSumObjective(())
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="share"):
+        CaseSumObjective((obj.cases[0], replace(obj.cases[1], weights=(1.0, 0.0, 0.0))))
+    with pytest.raises(ValueError, match="has no 'pitch' axis"):
+        make_objective("pitch", "ltv_mpc", scenarios=["step_pitch", "tune_slew"])
 
 
 def test_every_particle_config_is_valid_and_obeys_the_ranges(slew_objective):
@@ -148,38 +180,61 @@ def _tune(tmp_path, *extra):
             "--workers", "1", "--norm-config", _norm_config(), "--no-validate", "--no-progress",
             "--out", str(tmp_path), *extra]
     assert tune_main(args) == 0
-    return (yaml.safe_load((tmp_path / "pltv_mpc_tuned.yaml").read_text()),
-            json.loads((tmp_path / "pltv_mpc_tuned.json").read_text()))
+    return (yaml.safe_load((tmp_path / "pltv_mpc.yaml").read_text()),
+            json.loads((tmp_path / "pltv_mpc.json").read_text()))
 
 
 def test_cli_outputs_load_in_the_controller_config_loader(tmp_path, capsys):
     data, record = _tune(tmp_path)
     out = capsys.readouterr().out
     assert "AHP weights: tracking=" in out and "CR=" in out
-    path = tmp_path / "pltv_mpc_tuned.yaml"
+    assert "on step_slew" in out and "on tune_slew" in out  # both default cases, each normalised
+    path = tmp_path / "pltv_mpc.yaml"
     cfg = load_config(path)  # the configuration loader reads the file as is
     best = record["axes"]["slew"]["pso"]["best_params"]
     mp = cfg.axis("slew").get("mpc")
     assert {k: getattr(mp, k) for k in best} == best
-    assert list(data) == ["/**"] and data["/**"]["ros__parameters"]["kind"] == "eso_mpc"
+    # the file inherits the untuned base and holds only the tuned values of the tuned axis
+    body = data["/**"]["ros__parameters"]
+    assert list(data) == ["/**"] and body["kind"] == "eso_mpc" and body["inherits"] == "ltv_mpc"
+    assert body["config_name"] == "pltv_mpc" and "pitch" not in body
+    assert body["slew"] == {"mpc": best}
+    base = load_config("ltv_mpc")
+    assert cfg.inherits == "ltv_mpc" and cfg.axis("pitch") == base.axis("pitch")
+    for sec in ("eso", "friction", "deadzone", "standstill"):
+        assert cfg.axis("slew").get(sec) == base.axis("slew").get(sec)
     # the node's path: flat ROS parameters (slew.mpc.Np, ...) back into a configuration
     flat = {**flatten_axis(cfg, "slew"), **flatten_axis(cfg, "pitch")}
     again = config_from_parameters(flat, "eso_mpc")
     assert again.axis("slew").get("mpc") == mp
+    # ... also from only the file's own values on top of its base
+    own = {f"slew.mpc.{k}": v for k, v in best.items()}
+    assert config_from_parameters(own, "eso_mpc", inherits="ltv_mpc").axes == cfg.axes
     make_controller("slew", path)
-    for name in ("pltv_mpc_tuned_slew_checkpoint.json", "pltv_mpc_tuned_slew_convergence.png"):
+    for name in ("pltv_mpc_slew_checkpoint.json", "pltv_mpc_slew_convergence.png"):
         assert (tmp_path / name).stat().st_size > 0
     hist = record["axes"]["slew"]["pso"]
     assert len(hist["history"]) == 3 and len(hist["evaluations"]["costs"]) == 9
     assert np.all(np.diff([h["best_cost"] for h in hist["history"]]) <= 0)
     # particle 0 is the base (untuned ltv_mpc), particle 1 the paper's optimum: never worse than either
     names, params = hist["evaluations"]["names"], hist["evaluations"]["params"]
-    base_mpc = load_config("ltv_mpc").axis("slew").get("mpc")
+    base_mpc = base.axis("slew").get("mpc")
     assert dict(zip(names, params[0], strict=True)) == {k: getattr(base_mpc, k) for k in PAPER_OPTIMUM}
     assert dict(zip(names, params[1], strict=True)) == PAPER_OPTIMUM
+    assert hist["evaluations"]["costs"][0] == pytest.approx(2.0, rel=1e-12)  # 1 per case for the base
     assert hist["best_cost"] <= min(hist["evaluations"]["costs"][:2])
     assert record["base"] == "ltv_mpc"
-    assert cfg.axis("slew").get("eso") == load_config("ltv_mpc").axis("slew").get("eso")
+    assert set(record["axes"]["slew"]["best_terms"]) == {"step_slew", "tune_slew"}
+
+
+def test_cli_scenario_option_is_repeatable_and_replaces_the_cases(tmp_path, capsys):
+    data, record = _tune(tmp_path, "--scenario", "tune_slew", "--iterations", "1", "--swarm", "2")
+    out = capsys.readouterr().out
+    assert "on tune_slew" in out and "on step_slew" not in out
+    assert record["axes"]["slew"]["info"]["scenarios"] == ["tune_slew"]
+    _, record = _tune(tmp_path / "two", "--scenario", "step_slew", "--scenario", "tune_slew", "--iterations", "1",
+                      "--swarm", "2")
+    assert record["axes"]["slew"]["info"]["scenarios"] == ["step_slew", "tune_slew"]
 
 
 def test_cli_resume_after_a_stop_gives_the_uninterrupted_result(tmp_path):
@@ -200,37 +255,32 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert tune_main(["--axis", "pitch", "--scenario", "step_slew", "--workers", "1",
                       "--out", str(tmp_path)]) == 2
     assert "has no 'pitch' axis" in capsys.readouterr().err
+    assert tune_main(["--controller", "mpc", "--name", "ltv_mpc", "--workers", "1", "--out", str(tmp_path)]) == 2
+    assert "inherit from itself" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------------------- shipped sets
-@pytest.mark.parametrize("axis", ["slew", "pitch"])
-def test_shipped_tuned_mpc_beats_the_paper_optimum_on_the_improved_objective(axis):
-    if "pltv_mpc_tuned" not in list_configs():
-        pytest.skip("pltv_mpc_tuned.yaml not shipped yet")
-    tuned = load_config("pltv_mpc_tuned")
-    obj, _ = make_objective(axis, tuned, norm_config=_norm_config())
-    paper = ClosedLoopObjective(obj.kind, axis, with_params(tuned, axis, PAPER_OPTIMUM), obj.scenario,
-                                weights=obj.weights, norms=obj.norms, final_floor=obj.final_floor)
-    mp = tuned.axis(axis).get("mpc")
-    own = {k: getattr(mp, k) for k in PAPER_OPTIMUM}
-    j_tuned, j_paper = obj.evaluate(own), paper.evaluate(PAPER_OPTIMUM)
-    assert j_tuned["complete"] and j_paper["complete"]
-    assert j_tuned["cost"] < j_paper["cost"]
+def test_pltv_mpc_tuned_set_is_one_name():
+    """One PLTV-MPC: pltv_mpc is the PSO-tuned set on top of ltv_mpc (no pltv_mpc_tuned)."""
+    assert "pltv_mpc_tuned" not in list_configs()
+    cfg = load_config("pltv_mpc")
+    assert cfg.inherits == "ltv_mpc" and "PSO-tuned" in cfg.description
 
 
 @pytest.mark.parametrize("kind", ["pid", "adrc"])
 @pytest.mark.parametrize("axis", ["slew", "pitch"])
 def test_shipped_baselines_tuned_by_itae_beat_the_paper_gains(kind, axis):
     name = f"{kind}_tuned"
-    if name not in list_configs():
-        pytest.skip(f"{name}.yaml not shipped yet")
     obj, info = make_objective(axis, name, norm_config=kind)
+    assert obj.scenarios == TUNING_CASES[axis]
     section = obj.base.axis(axis).get(kind)
     from dataclasses import fields
 
     own = {f.name: getattr(section, f.name) for f in fields(section)
            if f.name in ("Kp", "Ki", "Kd", "k1", "k2", "k3", "b0", "w", "r0")}
     ev = obj.evaluate(own)
-    # J = ITAE / ITAE(paper gains) on the same step test
-    assert ev["complete"] and ev["cost"] < 1.0
-    assert ev["terms"]["ITAE"] < info["norm_terms"]["ITAE"]
+    # J = sum over the cases of ITAE / ITAE(paper gains) on the same case: 1 per case for the paper gains
+    assert ev["complete"] and ev["cost"] < 1.0 * len(obj.cases)
+    for c, ci in zip(ev["cases"], info["cases"], strict=True):
+        assert c["terms"]["ITAE"] < ci["norm_terms"]["ITAE"], c["scenario"]
+    assert load_config(name).inherits == kind

@@ -1,31 +1,43 @@
 """Closed-loop tuning objectives for the PSO (SPEC 4.3, 4.4; paper section 3.3, Eq. 25).
 
-Improved objective of one axis on its step test (``step_slew`` / ``step_pitch``)::
+Tuning cases (project decision, docs/tuning/README.md): per axis the objective is the sum over
+two cases, each normalised on its own (:class:`CaseSumObjective`, ``TUNING_CASES``):
 
-    J = w1 * ITAE / ITAE_0  +  w2 * U2 / U2_0  +  w3 * E_T / E_T0
+- the SPEC 4.3 step test (``step_slew`` 0.1 rad / ``step_pitch`` 20 mm): what SPEC and the paper
+  prescribe; it exercises the large-signal, valve-saturated transient;
+- the small-signal precision case (``tune_slew`` / ``tune_pitch``): a quintic move well inside the
+  valve's speed limit and a load step during the hold, 3 s. Tuned on the step tests alone, PSO
+  dropped Q (errors at the 1e-6 rad level are invisible next to the rate-limited transient) and
+  the slew set came out ~25x worse than the untuned ltv_mpc on paper_slew.
+
+``--scenario`` (repeatable) replaces the cases. Improved objective of one axis on one case::
+
+    J_case = w1 * ITAE / ITAE_0  +  w2 * U2 / U2_0  +  w3 * E_T / E_T0,    J = sum over the cases
     ITAE = int_0^T t |e| dt,   U2 = int_0^T u^2 dt (u in A),   E_T = |y(T) - y_ref(T)|
 
 with ``e = r - y`` (true position), the integrals by the project's left-rectangle rule
 (metrics.py: sample k holds over one control period) and ``(w1, w2, w3)`` from the AHP
 (ahp.py: tracking > steady-state accuracy > actuator protection). The subscript 0 is the
-value of the *untuned* controller (configuration ``ltv_mpc``) on the same step test, so
-``J = 1`` for it and each weight means what it says. ``E_T`` and ``E_T0`` are both floored at
-the sensor resolution of the axis (2 pi / 2^20 rad on the slew gear shaft, 1 um on the
-cylinder, SPEC 2.6): a final error below what a field sensor resolves counts as zero error.
+value of the *untuned* controller (configuration ``ltv_mpc``) on the same case, so
+``J_case = 1`` for it (``J`` = the number of cases) and each weight means what it says.
+``E_T`` and ``E_T0`` are both floored at the sensor resolution of the axis (2 pi / 2^20 rad on
+the slew gear shaft, 1 um on the cylinder, SPEC 2.6): a final error below what a field
+sensor resolves counts as zero error.
 Without the floor the first tuning runs chased sub-resolution final errors (slew: E_T from
 4e-6 to 1.3e-7 rad, 98 % of the gain in J, ITAE almost unchanged).
 
-Baseline objective (SPEC 4.4, PID and ADRC): ``J = ITAE / ITAE_0`` with ``ITAE_0`` the
-value of the baseline with the paper's gains (normalisation only; the minimiser is the ITAE
-minimiser).
+Baseline objective (SPEC 4.4, PID and ADRC): ``J_case = ITAE / ITAE_0`` with ``ITAE_0`` the
+value of the baseline with the paper's gains on that case, summed over the same cases
+(normalisation only; the minimiser is the minimiser of the normalised ITAE sum).
 
 Robustness: a particle whose run raises a numerical error, produces NaN/inf, or whose error
 exceeds ``divergence_factor`` times the step height gets the finite ``penalty`` (never a
 crash); programming errors (TypeError, KeyError, ...) are not swallowed.
 
 Early stop (pso.evaluate_one): all terms are non-negative and the integrals grow with time,
-so once ``w1 ITAE_k/ITAE_0 + w2 U2_k/U2_0`` exceeds the particle's personal best the run is
-stopped and that partial sum returned; the swarm moves exactly as with the full value.
+so once the finished cases' costs plus ``w1 ITAE_k/ITAE_0 + w2 U2_k/U2_0`` of the running case
+exceed the particle's personal best the run is stopped and that partial sum returned; the swarm
+moves exactly as with the full value.
 
 The loop is the offline simulator's contract (simulate.py: measure, reference preview from
 ``ReferenceTable``, ``step``, ``plant.step``) without the recording of what the objective
@@ -44,12 +56,23 @@ import numpy as np
 import yaml
 
 from .ahp import objective_weights
-from .configs import CONFIG_DIR, ControllerConfig, flatten_axis, list_configs, load_config, make_controller
+from .configs import (
+    CONFIG_DIR,
+    INHERITS,
+    ControllerConfig,
+    flatten_axis,
+    list_configs,
+    load_config,
+    make_controller,
+)
 from .metrics import compute_metrics, hold_intervals
 from .pso import DEFAULT_PENALTY, Param, ParamSpace
 
-#: PSO tuning case and validation case of each axis (SPEC 4.3, 5).
+#: SPEC 4.3 step test and validation case of each axis (SPEC 4.3, 5).
 TUNING_SCENARIO: dict[str, str] = {"slew": "step_slew", "pitch": "step_pitch"}
+#: Default PSO tuning cases per axis: the step test + the small-signal precision case (module doc).
+TUNING_CASES: dict[str, tuple[str, ...]] = {"slew": ("step_slew", "tune_slew"),
+                                            "pitch": ("step_pitch", "tune_pitch")}
 VALIDATION_SCENARIO: dict[str, str] = {"slew": "paper_slew", "pitch": "paper_pitch"}
 
 #: Floor of the final-error normaliser: sensor resolution per axis (SPEC 2.6), rad or m.
@@ -163,18 +186,33 @@ def with_params(config: ControllerConfig, axis: str, params: dict[str, Any], nam
     return parse_roundtrip(out)
 
 
-def config_to_data(config: ControllerConfig) -> dict[str, Any]:
-    """The ROS 2 parameter-file mapping of a configuration (layout of config/*.yaml)."""
-    body: dict[str, Any] = {"config_name": config.name, "kind": config.kind}
+def config_to_data(config: ControllerConfig, inherits: str | None = None,
+                   only: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The ROS 2 parameter-file mapping of a configuration (layout of config/*.yaml).
+
+    inherits + only: an inheriting file (``inherits: <base>``) that holds, per axis in ``only``,
+    just the named tuned parameters (``w0`` in the eso section, the rest in the kind's tuned
+    section, e.g. mpc); axes not in ``only`` are left to the base.
+    """
+    body: dict[str, Any] = {"config_name": config.name}
+    if inherits:
+        body[INHERITS] = str(inherits)
+    body["kind"] = config.kind
     if config.description:
         body["description"] = config.description
     for axis in ("slew", "pitch"):
-        if axis not in config.axes:
+        if axis not in config.axes or (only is not None and axis not in only):
             continue
         nested: dict[str, dict[str, Any]] = {}
-        for key, value in flatten_axis(config, axis).items():
-            _, sec, k = key.split(".")
-            nested.setdefault(sec, {})[k] = _plain(value)
+        if only is not None:
+            ac = config.axis(axis)
+            for k in only[axis]:
+                sec = "eso" if k == "w0" else TUNED_SECTION[config.kind]
+                nested.setdefault(sec, {})[k] = _plain(getattr(ac.get(sec), k))
+        else:
+            for key, value in flatten_axis(config, axis).items():
+                _, sec, k = key.split(".")
+                nested.setdefault(sec, {})[k] = _plain(value)
         body[axis] = nested
     return {"/**": {"ros__parameters": body}}
 
@@ -193,14 +231,21 @@ def parse_roundtrip(config: ControllerConfig) -> ControllerConfig:
     return parse_config(config_to_data(config), config.name)
 
 
-def write_config_yaml(config: ControllerConfig, path: str | Path, header: str = "") -> Path:
-    """Write ``config`` as a parameter file that controller_node and load_config read as is."""
+def write_config_yaml(config: ControllerConfig, path: str | Path, header: str = "",
+                      inherits: str | None = None, only: dict[str, Any] | None = None) -> Path:
+    """Write ``config`` as a parameter file that controller_node and load_config read as is
+    (``inherits``/``only``: see :func:`config_to_data`). ValueError if it does not load back to
+    ``config``'s values (e.g. an inheriting file whose base does not give the rest)."""
     from .pso import atomic_write_text
 
-    text = yaml.safe_dump(config_to_data(config), sort_keys=False, default_flow_style=None, width=120)
+    text = yaml.safe_dump(config_to_data(config, inherits, only), sort_keys=False, default_flow_style=None,
+                          width=120)
     lines = "".join(f"# {ln}\n" if ln else "#\n" for ln in header.rstrip("\n").split("\n")) if header else ""
     atomic_write_text(path, lines + text)
-    load_config(path)  # must load back
+    back = load_config(path)  # must load back, to the same values
+    if any(flatten_axis(back, a) != flatten_axis(config, a) for a in config.axes):
+        raise ValueError(f"{path}: the written file does not load back to the tuned values "
+                         f"(base {inherits!r} differs from the configuration the values were tuned in)")
     return Path(path)
 
 
@@ -378,6 +423,78 @@ class ClosedLoopObjective:
                 "period_s": self.period_s, "final_floor": self.final_floor}
 
 
+@dataclass(frozen=True)
+class CaseSumObjective:
+    """Picklable PSO objective: the sum of :class:`ClosedLoopObjective` costs over tuning cases.
+
+    All cases share the axis, base, kind and weights; each has its own normalisers. A particle
+    penalised in any case gets the penalty (not a sum). Early stop: the bound is spent case by
+    case (finished costs + the running case's partial sum, a lower bound of the total).
+    """
+
+    cases: tuple[ClosedLoopObjective, ...]
+    supports_bound: bool = field(default=True, init=False)
+
+    def __post_init__(self) -> None:
+        if not self.cases:
+            raise ValueError("CaseSumObjective needs at least one case")
+        first = self.cases[0]
+        for c in self.cases[1:]:
+            if (c.axis, c.kind, c.base, c.weights) != (first.axis, first.kind, first.base, first.weights):
+                raise ValueError("all tuning cases must share axis, kind, base and weights")
+
+    @property
+    def axis(self) -> str:
+        return self.cases[0].axis
+
+    @property
+    def kind(self) -> str:
+        return self.cases[0].kind
+
+    @property
+    def base(self) -> ControllerConfig:
+        return self.cases[0].base
+
+    @property
+    def scenarios(self) -> tuple[str, ...]:
+        return tuple(c.scenario for c in self.cases)
+
+    @property
+    def penalty(self) -> float:
+        return self.cases[0].penalty
+
+    def config_for(self, params: dict[str, Any]) -> ControllerConfig:
+        return self.cases[0].config_for(params)
+
+    def with_base(self, base: ControllerConfig) -> CaseSumObjective:
+        """The same objective (cases, norms) with another base configuration."""
+        return CaseSumObjective(tuple(replace(c, base=base) for c in self.cases))
+
+    def evaluate(self, params: dict[str, Any], bound: float | None = None) -> dict[str, Any]:
+        """{'cost', 'complete', 'reason', 'cases': [per-case evaluate() with 'scenario']}."""
+        total = 0.0
+        per_case = []
+        for c in self.cases:
+            rest = None if bound is None else bound - total
+            if rest is not None and rest < 0.0:  # already above the bound: the rest only adds
+                return {"cost": total, "complete": False, "reason": "bound", "cases": per_case}
+            ev = c.evaluate(params, rest)
+            per_case.append({"scenario": c.scenario, **ev})
+            if ev["reason"] not in ("", "bound"):
+                return {"cost": c.penalty, "complete": False, "reason": ev["reason"], "cases": per_case}
+            total += float(ev["cost"])
+            if ev["reason"] == "bound":
+                return {"cost": total, "complete": False, "reason": "bound", "cases": per_case}
+        return {"cost": total, "complete": True, "reason": "", "cases": per_case}
+
+    def __call__(self, params: dict[str, Any], bound: float | None = None) -> float:
+        return float(self.evaluate(params, bound)["cost"])
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-able identity (goes into the PSO checkpoint fingerprint)."""
+        return {"kind": "sum", "cases": [c.describe() for c in self.cases]}
+
+
 def reference_terms(axis: str, config: ControllerConfig | str, scenario: str | None = None,
                     period_s: float = 0.001) -> dict[str, float]:
     """Objective terms of a configuration as it is (the normaliser); ValueError if its run fails."""
@@ -391,42 +508,71 @@ def reference_terms(axis: str, config: ControllerConfig | str, scenario: str | N
     return objective_terms(out.t, out.r, out.y, out.u, period_s)
 
 
-def make_objective(axis: str, base: ControllerConfig | str, norm_config: ControllerConfig | str | None = None,
-                   scenario: str | None = None, period_s: float = 0.001,
-                   penalty: float = DEFAULT_PENALTY) -> tuple[ClosedLoopObjective, dict[str, Any]]:
-    """The objective for tuning ``base`` on ``axis``, normalised on the same step test.
+def _case_list(axis: str, scenarios) -> tuple[str, ...]:
+    if scenarios is None:
+        return TUNING_CASES[axis]
+    if isinstance(scenarios, str | Path):
+        return (str(scenarios),)
+    out = tuple(str(s) for s in scenarios)
+    if not out:
+        raise ValueError("at least one tuning scenario is needed")
+    return out
 
-    eso_mpc: the improved objective with AHP weights, normalised by ``norm_config``
-    (default ``ltv_mpc``, the untuned controller). pid / adrc: ITAE, normalised by ``base`` as given
-    (the paper's gains) unless ``norm_config`` says otherwise. Returns (objective, info) where info
-    has the normaliser's name and terms and the AHP result.
-    """
+
+def make_case_objective(axis: str, base_cfg: ControllerConfig, scenario: str, norm_cfg: ControllerConfig,
+                        period_s: float = 0.001,
+                        penalty: float = DEFAULT_PENALTY) -> tuple[ClosedLoopObjective, dict[str, Any]]:
+    """The objective of one case, normalised by ``norm_cfg`` on that case; (objective, info)."""
     from drillarm_plant.scenarios import load_scenario
 
-    base_cfg = load_config(base)
-    base_cfg.axis(axis)
-    scenario = str(scenario or TUNING_SCENARIO[axis])
     if axis not in load_scenario(scenario).axes:
         raise ValueError(f"tuning scenario {scenario!r} has no {axis!r} axis")
-    info: dict[str, Any] = {"scenario": scenario, "base": base_cfg.name}
+    terms = reference_terms(axis, norm_cfg, scenario, period_s)
     if base_cfg.kind == "eso_mpc":
         ahp = objective_weights()
-        norm_cfg = load_config(norm_config if norm_config is not None else default_untuned_config())
-        terms = reference_terms(axis, norm_cfg, scenario, period_s)
         norms = (terms["ITAE"], terms["U2"], max(terms["E_T"], FINAL_ERROR_FLOOR[axis]))
         obj = ClosedLoopObjective("improved", axis, base_cfg, scenario, weights=tuple(ahp.weights),
                                   norms=norms, penalty=penalty, period_s=period_s,
                                   final_floor=FINAL_ERROR_FLOOR[axis])
+    else:
+        obj = ClosedLoopObjective("itae", axis, base_cfg, scenario, norms=(terms["ITAE"], 1.0, 1.0),
+                                  penalty=penalty, period_s=period_s)
+    info = {"scenario": scenario, "norm_terms": {k: v for k, v in terms.items() if k != "metrics"},
+            "norms": list(obj.norms)}
+    return obj, info
+
+
+def make_objective(axis: str, base: ControllerConfig | str, norm_config: ControllerConfig | str | None = None,
+                   scenarios=None, period_s: float = 0.001,
+                   penalty: float = DEFAULT_PENALTY) -> tuple[CaseSumObjective, dict[str, Any]]:
+    """The objective for tuning ``base`` on ``axis``: the sum over the tuning cases, each
+    normalised on its own case.
+
+    scenarios: a scenario name/path or a sequence of them; default ``TUNING_CASES[axis]`` (the
+    step test and the precision case). eso_mpc: the improved objective with AHP weights,
+    normalised by ``norm_config`` (default ``ltv_mpc``, the untuned controller). pid / adrc:
+    ITAE, normalised by ``base`` as given (the paper's gains) unless ``norm_config`` says
+    otherwise. Returns (objective, info) where info has the normaliser's name, per-case terms
+    (``cases``) and the AHP result.
+    """
+    base_cfg = load_config(base)
+    base_cfg.axis(axis)
+    cases = _case_list(axis, scenarios)
+    info: dict[str, Any] = {"scenario": " + ".join(cases), "scenarios": list(cases), "base": base_cfg.name}
+    if base_cfg.kind == "eso_mpc":
+        ahp = objective_weights()
+        norm_cfg = load_config(norm_config if norm_config is not None else default_untuned_config())
         info["objective"] = "improved"
         info["ahp"] = {"weights": list(ahp.weights), "criteria": list(ahp.criteria),
                        "lambda_max": ahp.lambda_max, "ci": ahp.ci, "cr": ahp.cr}
     else:
         norm_cfg = load_config(norm_config) if norm_config is not None else base_cfg
-        terms = reference_terms(axis, norm_cfg, scenario, period_s)
-        obj = ClosedLoopObjective("itae", axis, base_cfg, scenario, norms=(terms["ITAE"], 1.0, 1.0),
-                                  penalty=penalty, period_s=period_s)
         info["objective"] = "itae"
+    objs, case_info = [], []
+    for sc in cases:
+        o, ci = make_case_objective(axis, base_cfg, sc, norm_cfg, period_s, penalty)
+        objs.append(o)
+        case_info.append(ci)
     info["norm_config"] = norm_cfg.name
-    info["norm_terms"] = {k: v for k, v in terms.items() if k != "metrics"}
-    info["norms"] = list(obj.norms)
-    return obj, info
+    info["cases"] = case_info
+    return CaseSumObjective(tuple(objs)), info

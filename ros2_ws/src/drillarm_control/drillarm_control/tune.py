@@ -8,13 +8,16 @@ Examples::
     tune ... --resume                                     # continue from the checkpoints in --out
     tune ... --scheduler tcp://10.0.0.5:8786              # evaluate on a Dask cluster
 
-Per axis the tuner minimises the objective of objective.py on the axis's step test
-(step_slew / step_pitch), then validates the best set on the 40 s scenario (paper_slew /
-paper_pitch) next to the base configuration and prints both metric rows.
+Per axis the tuner minimises the objective of objective.py summed over the axis's tuning
+cases (default: the SPEC 4.3 step test step_<axis> and the small-signal precision case
+tune_<axis>, each normalised on its own; ``--scenario`` replaces them, repeatable), then
+validates the best set on the 40 s scenario (paper_slew / paper_pitch) next to the base
+configuration (and, for the MPC, the paper's optimum) and prints the metric rows.
 
 Outputs in ``--out`` (default ``tune_runs/<name>``):
-``<name>.yaml`` parameter file (same layout as config/*.yaml; ``controller_node
---ros-args --params-file <name>.yaml`` and ``simulate --controller <name>.yaml`` load it as is),
+``<name>.yaml`` parameter file (layout of config/*.yaml with ``inherits: <base>`` and only the
+tuned values, so it never goes stale when the base changes; ``simulate --controller <name>.yaml``
+and, for a shipped name, ``controller_node --ros-args --params-file <name>.yaml`` load it as is),
 ``<name>.json`` (AHP, normalisers, full PSO history and every evaluated particle, validation),
 ``<name>_<axis>_convergence.png``, ``<name>_<axis>_checkpoint.json`` (rewritten after every
 iteration; ``--resume`` continues from it to the same final result).
@@ -32,8 +35,10 @@ from pathlib import Path
 from typing import Any
 
 from .ahp import OBJECTIVE_MATRIX, objective_weights
-from .configs import CONFIG_DIR, ControllerConfig, load_config
+from .configs import CONFIG_DIR, INHERITS, ControllerConfig, load_config
 from .objective import (
+    TUNED_SECTION,
+    TUNING_CASES,
     VALIDATION_SCENARIO,
     config_to_data,
     make_objective,
@@ -44,8 +49,9 @@ from .objective import (
 from .pso import PSOOptions, atomic_write_text, make_backend, run_pso, save_convergence_plot
 
 #: --controller choice -> (base configuration, name of the tuned configuration).
-#: PLTV-MPC = the PSO-tuned LTV-MPC (paper): the base is the untuned ltv_mpc configuration.
-CONTROLLERS: dict[str, tuple[str, str]] = {"mpc": ("ltv_mpc", "pltv_mpc_tuned"), "pid": ("pid", "pid_tuned"),
+#: PLTV-MPC = the PSO-tuned LTV-MPC (paper): the base is the untuned ltv_mpc configuration, and
+#: ``--ship`` writes config/pltv_mpc.yaml (inherits: ltv_mpc); pid_tuned / adrc_tuned inherit pid / adrc.
+CONTROLLERS: dict[str, tuple[str, str]] = {"mpc": ("ltv_mpc", "pltv_mpc"), "pid": ("pid", "pid_tuned"),
                                            "adrc": ("adrc", "adrc_tuned")}
 
 #: The paper's optimum (SPEC 4.2), put into the initial swarm of every MPC tuning next to the base.
@@ -84,8 +90,6 @@ def _fmt_params(params: dict[str, Any]) -> str:
 
 def current_values(config: ControllerConfig, axis: str, names: tuple[str, ...]) -> dict[str, Any]:
     """The base configuration's own values of the tuned parameters (to seed particle 0)."""
-    from .objective import TUNED_SECTION
-
     ac = config.axis(axis)
     sec = ac.get(TUNED_SECTION[config.kind])
     out = {}
@@ -122,16 +126,19 @@ def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, op
               backend, norm_config: str | ControllerConfig | None = None, tune_w0: bool = False,
               ranges: dict[str, tuple[float, float]] | None = None, resume: bool = False,
               max_iterations: int | None = None, progress: bool = True, early_stop: bool = True,
-              seed_base: bool = True, scenario: str | None = None,
+              seed_base: bool = True, scenarios=None,
               log=print) -> tuple[ControllerConfig, dict[str, Any]]:
     """Tune one axis of ``base``; returns (tuned configuration, JSON-able record).
 
-    scenario: tuning case (name or YAML path); default the axis's step test (TUNING_SCENARIO).
+    scenarios: tuning cases (names or YAML paths); default TUNING_CASES[axis] (the step test and
+    the precision case).
     """
-    objective, info = make_objective(axis, base, norm_config=norm_config, scenario=scenario)
+    objective, info = make_objective(axis, base, norm_config=norm_config, scenarios=scenarios)
     space = space_for(base.kind, tune_w0=tune_w0, overrides=ranges)
-    log(f"[{axis}] objective {info['objective']} on {info['scenario']}, normalised by {info['norm_config']}: "
-        + ", ".join(f"{k}={v:.6g}" for k, v in info["norm_terms"].items()))
+    for ci in info["cases"]:
+        log(f"[{axis}] objective {info['objective']} on {ci['scenario']}, normalised by "
+            f"{info['norm_config']}: "
+            + ", ".join(f"{k}={v:.6g}" for k, v in ci["norm_terms"].items()))
     initial = []
     if seed_base:
         # particle 0: the base as it is; particle 1 (MPC): the paper's optimum. The result is
@@ -160,7 +167,10 @@ def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, op
     tuned = with_params(base, axis, res.best_params, name=name)
     record = {"axis": axis, "info": info, "wall_s_this_call": wall, "pso": res.to_json_dict()}
     best_eval = objective.evaluate(res.best_params)
-    record["best_terms"] = {k: v for k, v in best_eval.get("terms", {}).items() if k != "metrics"}
+    record["best_terms"] = {c["scenario"]: {"cost": c["cost"], **{k: v for k, v in c.get("terms", {}).items()
+                                                                  if k != "metrics"}}
+                            for c in best_eval["cases"]}
+    record["tuned_keys"] = list(space.names)
     log(f"[{axis}] best J = {res.best_cost:.6g} after {res.iterations_done}/{options.iterations} iterations "
         f"({'complete' if res.complete else 'partial'}): " + _fmt_params(res.best_params))
     return tuned, record
@@ -177,9 +187,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--base", default=None, help="configuration the values go into (name or YAML path); "
                     "default: ltv_mpc / pid / adrc")
     ap.add_argument("--name", default=None,
-                    help="name of the tuned configuration; default: pltv_mpc_tuned / pid_tuned / adrc_tuned")
+                    help="name of the tuned configuration; default: pltv_mpc / pid_tuned / adrc_tuned")
     ap.add_argument("--norm-config", default=None,
-                    help="configuration whose step-test terms normalise J (default: ltv_mpc for mpc, "
+                    help="configuration whose terms on each case normalise J (default: ltv_mpc for mpc, "
                          "the base as given for pid/adrc)")
     ap.add_argument("--swarm", type=int, default=100, help="particles (paper: 100)")
     ap.add_argument("--iterations", type=int, default=100,
@@ -192,9 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--resume", action="store_true", help="continue from the checkpoints in --out")
     ap.add_argument("--max-iterations", type=int, default=None,
                     help="stop after this many iterations in this call (resume later)")
-    ap.add_argument("--scenario", default=None,
-                    help="tuning case (scenario name or YAML path) instead of the step test step_<axis>; "
-                         "must contain every --axis")
+    ap.add_argument("--scenario", action="append", default=None, metavar="NAME_OR_PATH",
+                    help="tuning case (scenario name or YAML path), repeatable; replaces the default cases "
+                         + "; ".join(f"{a}: {' + '.join(c)}" for a, c in TUNING_CASES.items())
+                         + "; each must contain every --axis")
     ap.add_argument("--tune-w0", action="store_true",
                     help="also tune the ESO bandwidth w0 (mpc only), 10..300 rad/s, log scale")
     ap.add_argument("--range", action="append", metavar="NAME=LO:HI",
@@ -229,12 +240,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args, argv) -> int:
     base_name, default_name = CONTROLLERS[args.controller]
-    base = load_config(args.base or base_name)
+    # inherits: a shipped name as is, a file by its absolute path
+    base_ref = (str(Path(args.base).resolve()) if args.base and Path(args.base).suffix
+                else (args.base or base_name))
+    base = load_config(base_ref)
     expected = {"mpc": "eso_mpc", "pid": "pid", "adrc": "adrc"}[args.controller]
     if base.kind != expected:
         raise ValueError(f"--base {base.name!r} is of kind {base.kind!r}, --controller {args.controller} "
                          f"needs {expected!r}")
     name = args.name or default_name
+    if name == base.name:
+        raise ValueError(f"--name {name!r} is the base's own name: the tuned file would inherit from itself")
     out_dir = Path(args.out or Path("tune_runs") / name)
     out_dir.mkdir(parents=True, exist_ok=True)
     options = PSOOptions(swarm_size=args.swarm, iterations=args.iterations, w_start=args.w_start,
@@ -262,7 +278,7 @@ def _run(args, argv) -> int:
                 axis, tuned, name=name, out_dir=out_dir, options=options, seed=args.seed, backend=backend,
                 norm_config=norm_config, tune_w0=args.tune_w0, ranges=ranges, resume=args.resume,
                 max_iterations=args.max_iterations, progress=not args.no_progress,
-                early_stop=not args.no_early_stop, seed_base=not args.no_seed_base, scenario=args.scenario)
+                early_stop=not args.no_early_stop, seed_base=not args.no_seed_base, scenarios=args.scenario)
             tuned = tuned_axis
             record["axes"][axis] = rec
     finally:
@@ -282,16 +298,25 @@ def _run(args, argv) -> int:
         "Search space: " + _fmt_space(space_for(base.kind, tune_w0=args.tune_w0, overrides=ranges)),
         _UNITS_NOTE[base.kind] + " ROS 2 parameter-file layout.",
     ])
-    yaml_path = write_config_yaml(tuned, out_dir / f"{name}.yaml", header=header)
+    header += f"\n{INHERITS}: {base_ref}; only the tuned values are written, the rest comes from the base."
+    keys = {a: r["tuned_keys"] for a, r in record["axes"].items()}
+    tuned = replace(tuned, inherits=base_ref)
+    yaml_path = write_config_yaml(tuned, out_dir / f"{name}.yaml", header=header, inherits=base_ref,
+                                  only=keys)
     print(f"wrote {yaml_path}")
     if args.ship:
-        shipped = write_config_yaml(tuned, CONFIG_DIR / f"{name}.yaml", header=header)
+        shipped = write_config_yaml(tuned, CONFIG_DIR / f"{name}.yaml", header=header, inherits=base_ref,
+                                    only=keys)
         print(f"wrote {shipped}")
     record["config"] = config_to_data(tuned)
+    record["config_file"] = config_to_data(tuned, inherits=base_ref, only=keys)
 
     if not args.no_validate:
         for axis in args.axis:
-            rows = {base.name: validate(axis, base), name: validate(axis, tuned)}
+            rows = {base.name: validate(axis, base)}
+            if base.kind == "eso_mpc":
+                rows["paper optimum"] = validate(axis, with_params(base, axis, PAPER_OPTIMUM, name="paper"))
+            rows[name] = validate(axis, tuned)
             record["axes"][axis]["validation"] = rows
             print(format_validation(axis, rows))
     atomic_write_text(out_dir / f"{name}.json", json.dumps(record, indent=1))
@@ -305,7 +330,7 @@ def retune_all(out_dir: str | Path, *, swarm: int = 100, iterations: int = 100, 
     """Redo every tuning of the project (SPEC 4.3 MPC on both axes, SPEC 4.4 PID and ADRC by ITAE).
 
     Writes each result under ``out_dir/<name>/`` and, with ``ship=True``, into the package's
-    config folder (pltv_mpc_tuned, pid_tuned, adrc_tuned), where the named configurations are
+    config folder (pltv_mpc, pid_tuned, adrc_tuned), where the named configurations are
     loaded from. Resumable (``resume=True`` continues interrupted runs). Returns name -> YAML path.
     """
     out_dir = Path(out_dir)
