@@ -7,8 +7,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from drillarm_control.base import DivergenceMonitor
 from drillarm_control.model import build_model
-from drillarm_control.simulate import ReferenceTable, contract_reference, hold_windows, main, simulate
+from drillarm_control.simulate import (
+    DIVERGENCE_MARGIN,
+    ReferenceTable,
+    axis_status,
+    contract_reference,
+    hold_windows,
+    main,
+    simulate,
+)
 from drillarm_plant.scenarios import load_scenario
 
 pytestmark = pytest.mark.timeout(900)
@@ -158,6 +167,70 @@ def test_baselines_run_with_paper_gains_and_report_status(baselines, cfg, sc):
     assert np.all(np.isfinite(tr.u)) and np.max(np.abs(tr.u)) <= U_MAX * (1 + 1e-12)
     # far behind the MPC whatever their status (SPEC 7 ordering)
     assert tr.metrics["MEAE"] > 10 * 1e-4 * (1.0 if sc == "paper_slew" else 0.5)
+
+
+@pytest.mark.parametrize("cfg", ["ltv_mpc", "pid", "adrc", "pid_tuned", "adrc_tuned"])
+def test_step_tests_are_not_flagged_unstable(cfg):
+    """The first sample after a step has |e| = about the step height = the reference's whole
+    excursion (the MPC's preview starts a little earlier); a loop that merely responds to it (even
+    as slowly as the paper's gains) is not 'unstable'."""
+    for sc in ("step_slew", "step_pitch"):
+        tr = simulate(sc, cfg).axes[_axis(sc)]
+        assert 0.9 * np.ptp(tr.r) < tr.metrics["max_abs_error"] <= np.ptp(tr.r) * (1 + 1e-9)
+        assert tr.status == "ok", (sc, tr.status)
+
+
+def test_axis_status_rules():
+    t = np.arange(0.0, 12.0, 1e-3)
+    r = np.where(t >= 1.0, 0.30, 0.20)                       # 0.1 rad step at 1 s, 11 s hold
+    lo, hi = 0.0, 2.0
+    m = DIVERGENCE_MARGIN * (hi - lo)
+    lag = 0.30 - 0.1 * np.exp(-np.clip(t - 1.0, 0.0, None) / 0.5)
+    y = np.where(t >= 1.0, lag, 0.20)
+    assert axis_status(t, r, y, lo, hi) == "ok"
+    assert axis_status(t, r, y, lo, hi, monitor_fired=True) == "unstable"
+    assert axis_status(t, r, np.where(t > 5, np.nan, y), lo, hi) == "unstable"
+    # overshoot below the margin is fine; running away beyond excursion + margin is not
+    assert axis_status(t, r, np.where(t > 3, 0.30 + 0.9 * m, y), lo, hi) == "ok"
+    assert axis_status(t, r, np.where(t > 3, 0.30 + 0.1 + 1.01 * m, y), lo, hi) == "unstable"
+    # touching a hard stop the reference stays clear of (by > m/2) is divergence ...
+    assert axis_status(t, r, np.where((t > 3) & (t < 3.1), 0.0, y), lo, hi) == "unstable"
+    # ... not when the reference itself goes near that stop
+    r2 = np.where(t >= 1.0, 0.05, 0.20)
+    y2 = np.where(t >= 1.0, 0.05 + 0.15 * np.exp(-np.clip(t - 1.0, 0.0, None) / 0.5), 0.2)
+    y2 = np.where((t > 3) & (t < 3.05), 0.0, y2)             # overshoots onto the 0 rad stop briefly
+    assert axis_status(t, r2, y2, lo, hi) == "ok"
+    # a hold whose last 5 s move more than 10 % of the excursion: limit cycle
+    wobble = y + np.where(t > 6, 0.006 * np.sin(2 * np.pi * 4 * t), 0.0)
+    assert axis_status(t, r, wobble, lo, hi) == "limit_cycle"
+
+
+def test_divergence_monitor_tolerates_large_steps_and_flags_growth():
+    mon = DivergenceMonitor(max_error=1.0, window=100)
+    # a 1.5 rad step error worked off at 0.1 mrad per sample: never flagged
+    assert not any(mon.check(1.5 - 1e-4 * k) for k in range(10000))
+    mon.reset()
+    # pinned above the bound (stuck at a stop far from the reference): flagged after the window
+    flags = [mon.check(1.2) for _ in range(101)]
+    assert not any(flags[:100]) and flags[100] and "without shrinking" in mon.reason
+    mon.reset()
+    growth = [mon.check(0.5 + 1e-3 * k) for k in range(1000)]   # crosses 1.0 at k = 500, grows on
+    first = growth.index(True)
+    assert 600 <= first <= 602 and all(growth[first:])
+    mon.reset()
+    assert mon.check(0.0, float("nan")) and mon.reason == "non-finite controller state"
+    with pytest.raises(ValueError, match="window"):
+        DivergenceMonitor(1.0, window=0)
+
+
+def test_step_larger_than_the_monitor_bound_is_not_unstable(tmp_path):
+    """A 1.4 rad step (above the baselines' default bound of half the 2 rad range) is worked off."""
+    path = tmp_path / "big_step.yaml"
+    path.write_text("name: big_step\ndescription: big slew step\nduration_s: 12.0\naxes:\n  slew:\n"
+                    "    initial: 0.2\n    moves:\n      - {t0: 0.5, t1: 0.5, to: 1.6}\n    load: []\n")
+    tr = simulate(str(path), "pid_tuned").axes["slew"]
+    assert tr.metrics["max_abs_error"] > 1.0
+    assert tr.status == "ok" and tr.metrics["final_abs_error"] < 1e-3
 
 
 def test_paper_adrc_is_flagged_not_crashed(baselines):

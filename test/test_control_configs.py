@@ -88,7 +88,8 @@ def test_child_overrides_per_key_and_follows_its_base(tmp_path):
                                                          "deadzone": {"mode": "hard"}},
             "pitch": {"pid": {"Kp": 4.0}}}
     _write(tmp_path / "b.yaml", base)
-    child = _write(tmp_path / "c.yaml", {"config_name": "c", "inherits": "b.yaml", "slew": {"pid": {"Ki": 20.0}}})
+    child = _write(tmp_path / "c.yaml",
+                   {"config_name": "c", "inherits": "b.yaml", "slew": {"pid": {"Ki": 20.0}}})
     cfg = load_config(child)
     assert cfg.name == "c" and cfg.kind == "pid" and cfg.inherits == "b.yaml"
     s = cfg.axis("slew").get("pid")
@@ -142,7 +143,8 @@ def test_flat_parameters_of_an_inheriting_configuration():
         back = config_from_parameters(_flat(cfg), cfg.kind, name=name)
         assert back.axes == cfg.axes
     own = {"slew.friction.mode": "off", "pitch.friction.mode": "off"}
-    assert config_from_parameters(own, "eso_mpc", inherits="pltv_mpc").axes == load_config("pltv_mpc_nofric").axes
+    nofric = load_config("pltv_mpc_nofric")
+    assert config_from_parameters(own, "eso_mpc", inherits="pltv_mpc").axes == nofric.axes
     assert config_from_parameters({**own, "inherits": "pltv_mpc"}, "eso_mpc").axes == \
         load_config("pltv_mpc_nofric").axes
     with pytest.raises(ValueError, match="contradicts its base"):

@@ -232,8 +232,8 @@ def test_cli_scenario_option_is_repeatable_and_replaces_the_cases(tmp_path, caps
     out = capsys.readouterr().out
     assert "on tune_slew" in out and "on step_slew" not in out
     assert record["axes"]["slew"]["info"]["scenarios"] == ["tune_slew"]
-    _, record = _tune(tmp_path / "two", "--scenario", "step_slew", "--scenario", "tune_slew", "--iterations", "1",
-                      "--swarm", "2")
+    _, record = _tune(tmp_path / "two", "--scenario", "step_slew", "--scenario", "tune_slew",
+                      "--iterations", "1", "--swarm", "2")
     assert record["axes"]["slew"]["info"]["scenarios"] == ["step_slew", "tune_slew"]
 
 
@@ -255,7 +255,8 @@ def test_cli_rejects_bad_input(tmp_path, capsys):
     assert tune_main(["--axis", "pitch", "--scenario", "step_slew", "--workers", "1",
                       "--out", str(tmp_path)]) == 2
     assert "has no 'pitch' axis" in capsys.readouterr().err
-    assert tune_main(["--controller", "mpc", "--name", "ltv_mpc", "--workers", "1", "--out", str(tmp_path)]) == 2
+    assert tune_main(["--controller", "mpc", "--name", "ltv_mpc", "--workers", "1",
+                      "--out", str(tmp_path)]) == 2
     assert "inherit from itself" in capsys.readouterr().err
 
 

@@ -11,6 +11,7 @@ math; the solve time is measured separately and lands in ``diagnostics`` only.
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -86,28 +87,45 @@ def clamp(x: float, lo: float, hi: float) -> float:
 class DivergenceMonitor:
     """Flags a loop as 'unstable' (sticky) instead of letting it crash (brief, acceptance).
 
-    Unstable when the tracking error exceeds ``max_error`` (rad or m) or when a state of
-    the controller becomes non-finite. The flag lands in ``diagnostics['status']``; the
-    output stays finite (the caller clamps it and replaces non-finite values by 0 A).
+    Unstable when a state of the controller becomes non-finite, or when the tracking error has
+    stayed above ``max_error`` (rad or m) for ``window`` samples without shrinking
+    (``|e_k| > max_error``, ``|e_{k-window}| > max_error`` and ``|e_k| >= |e_{k-window}|``).
+    Why not ``|e| > max_error`` alone: the first sample after a reference step has ``|e|`` = the
+    step height, so a step larger than the bound flagged a healthy loop; the error of a loop
+    that works a large step off shrinks, that of a diverging loop (or one pinned at a stop far
+    from the reference) does not. The flag lands in ``diagnostics['status']``; the output
+    stays finite (the caller clamps it and replaces non-finite values by 0 A).
     """
 
-    def __init__(self, max_error: float):
+    def __init__(self, max_error: float, window: int = 500):
         if not (math.isfinite(max_error) and max_error > 0):
             raise ValueError(f"max_error must be a finite bound > 0, got {max_error!r}")
+        if not (isinstance(window, int) and window >= 1):
+            raise ValueError(f"window must be an integer number of samples >= 1, got {window!r}")
         self.max_error = float(max_error)
+        self.window = window
+        self._hist: deque[float] = deque(maxlen=window + 1)
         self.unstable = False
         self.reason = ""
 
     def reset(self) -> None:
         self.unstable = False
         self.reason = ""
+        self._hist.clear()
 
     def check(self, error: float, *states: float) -> bool:
         if not self.unstable:
             if not math.isfinite(error) or any(not math.isfinite(s) for s in states):
                 self.unstable, self.reason = True, "non-finite controller state"
-            elif abs(error) > self.max_error:
-                self.unstable, self.reason = True, f"|error| {abs(error):.3g} > {self.max_error:.3g}"
+                return True
+            e = abs(error)
+            self._hist.append(e)
+            if e > self.max_error and len(self._hist) == self.window + 1:
+                e_old = self._hist[0]
+                if e_old > self.max_error and e >= e_old:
+                    self.unstable = True
+                    self.reason = (f"|error| {e:.3g} > {self.max_error:.3g} for {self.window} samples "
+                                   f"without shrinking (was {e_old:.3g})")
         return self.unstable
 
 

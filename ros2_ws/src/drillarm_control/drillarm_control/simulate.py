@@ -79,9 +79,7 @@ class AxisTrace:
     holding: np.ndarray
     """Standstill hold active at t_k (bool)."""
     status: str = "ok"
-    """'ok'; 'unstable' (the controller's divergence monitor fired, a state became non-finite,
-    or max |e| exceeded the whole travel of the scenario); 'limit_cycle' (in the last 5 s of
-    some hold the position moved peak-to-peak more than 10 % of the travel)."""
+    """'ok', 'unstable' or 'limit_cycle': see :func:`axis_status`."""
     fallbacks: int = 0
     """MPC solves that were not applied (fallback to the shifted plan or hold)."""
     metrics: dict = field(default_factory=dict)
@@ -104,6 +102,53 @@ class SimResult:
     def real_time_factor(self) -> float:
         n = next(iter(self.axes.values())).t.size
         return n * self.period_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+#: Margin of the divergence rules of :func:`axis_status`, as a fraction of the axis range.
+DIVERGENCE_MARGIN = 0.1
+#: A position within this fraction of the axis range from a hard stop touches it.
+STOP_CONTACT = 1e-3
+
+
+def axis_status(t: np.ndarray, r: np.ndarray, y: np.ndarray, y_min: float, y_max: float,
+                monitor_fired: bool = False, holds: list[tuple[float, float]] | None = None) -> str:
+    """Loop status of one axis run (SPEC 6 reporting); errors in rad or m, t in s.
+
+    'unstable' when any of:
+      - the controller's divergence monitor fired, or y / r has a non-finite sample;
+      - max |r - y| > (max r - min r) + m, with m = DIVERGENCE_MARGIN (y_max - y_min): the
+        position is farther from the reference than the reference itself ever travelled, plus a
+        margin. A loop that only lags, or overshoots by less than m, cannot get there: a step's
+        first sample has |e| = the step height <= the excursion (the earlier rule, max |e| >
+        excursion, sat exactly at that boundary on step_slew / step_pitch);
+      - y touches a hard stop (within STOP_CONTACT of the range from y_min or y_max) while the
+        reference stays more than m / 2 away from that stop over the whole run: the loop ran the
+        axis into the stop (paper_slew starts 0.2 rad = m from the 0 rad stop, paper_pitch
+        20 mm from its 0 m stop).
+    'limit_cycle' when in the last 5 s of some hold (``holds``, default :func:`hold_windows`) the
+    position moves peak-to-peak more than 10 % of the reference excursion. Else 'ok'.
+    """
+    r = np.asarray(r, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if monitor_fired or not (np.all(np.isfinite(r)) and np.all(np.isfinite(y))):
+        return "unstable"
+    rng = float(y_max - y_min)
+    m = DIVERGENCE_MARGIN * rng
+    excursion = float(np.max(r) - np.min(r)) if r.size else 0.0
+    if r.size and float(np.max(np.abs(r - y))) > excursion + m:
+        return "unstable"
+    touch = STOP_CONTACT * rng
+    if r.size and ((np.min(y) <= y_min + touch and np.min(r) - y_min > 0.5 * m)
+                   or (np.max(y) >= y_max - touch and y_max - np.max(r) > 0.5 * m)):
+        return "unstable"
+    if holds is None:
+        holds = _hold_windows_of(np.asarray(t, dtype=float), r)
+    if excursion > 0:
+        for (h0, h1) in holds:
+            sel = (t >= h0) & (t <= h1)
+            if np.ptp(y[sel]) > 0.1 * excursion:
+                return "limit_cycle"
+    return "ok"
 
 
 def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, seed: int = 0,
@@ -184,20 +229,8 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
         du_max = getattr(getattr(c, "mpc", None), "params", None)
         du_max = du_max.du_max if du_max is not None else 0.005
         met = compute_metrics(t, ra["r"], ra["y"], ra["u"], u_max=u_max, du_max=du_max, period_s=ts)
-        err = np.abs(ra["r"] - ra["y"])
-        span = sc.axes[a].targets
-        rng = max(span) - min(span) if len(span) > 1 else 0.0
-        status = "ok"
-        if unstable[a] or not np.all(np.isfinite(err)) or (rng > 0 and met["max_abs_error"] > rng):
-            status = "unstable"
-        else:
-            tr_tmp = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"], u_applied=ra["u"],
-                               z=zrec[a], load=ra["load"], p1=ra["p1"], p2=ra["p2"], v=ra["v"],
-                               solve_time_s=ra["st"], osqp_solve_time_s=ra["ost"], holding=hold[a])
-            for (h0, h1) in hold_windows(tr_tmp):
-                sel = (t >= h0) & (t <= h1)
-                if rng > 0 and np.ptp(ra["y"][sel]) > 0.1 * rng:
-                    status = "limit_cycle"
+        lo, hi = _axis_range(plant.nominal_params, a)
+        status = axis_status(t, ra["r"], ra["y"], lo, hi, monitor_fired=unstable[a])
         fallbacks = int(getattr(getattr(c, "mpc", None), "fallbacks", 0))
         out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"],
                            u_applied=ra["u_applied"],
@@ -208,9 +241,19 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
     return SimResult(scenario=sc.name, config=name, period_s=ts, axes=out, wall_s=wall)
 
 
+def _axis_range(params, axis: str) -> tuple[float, float]:
+    """Hard stops of an axis (SPEC 2.3, 2.4): gear angle theta_min..theta_max, rad; stroke 0..L, m."""
+    if axis == "slew":
+        return float(params.slew.theta_min), float(params.slew.theta_max)
+    return 0.0, float(params.pitch.L)
+
+
 def hold_windows(trace: AxisTrace, last_s: float = 5.0) -> list[tuple[float, float]]:
     """(start, end) of the last ``last_s`` seconds of every hold (reference constant, length >= last_s)."""
-    r, t = trace.r, trace.t
+    return _hold_windows_of(trace.t, trace.r, last_s)
+
+
+def _hold_windows_of(t: np.ndarray, r: np.ndarray, last_s: float = 5.0) -> list[tuple[float, float]]:
     still = np.concatenate([[False], np.diff(r) == 0.0])
     out = []
     k = 0
