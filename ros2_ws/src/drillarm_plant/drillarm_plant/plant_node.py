@@ -31,19 +31,34 @@ Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeata
    every message.
 
 Real-time protocol (``clock_mode: realtime``): a wall-clock timer at ``period_s``; each
-tick steps the plant up to wall time (at most ``MAX_CATCHUP`` periods, the rest counted as
-overruns) with the latest command held (ZOH), publishing each period's samples. Stamps are wall
-time ``t0_wall + t_k`` (t0_wall = system time at the start), so t_k = stamp - first stamp.
+tick steps the plant up to wall time with the latest command held (ZOH). Sample k is due at
+``start + k period_s`` (monotonic clock) and stamped with wall time ``t0_wall + t_k``
+(t0_wall = system time at the start, announced as ``stamp_origin_ns`` in the node's
+diagnostics, which go out once before the first sample), so t_k = stamp - t0_wall.
+When a tick comes late (the process got no CPU), the plant catches up at once: every missed
+period is integrated and its ground truth published (the bag keeps the whole true
+trajectory), but only the newest sensor/pressure sample goes out (older ones are stale; a
+controller would only act on the newest), counted as ``skipped_samples``. Only a lag beyond
+``MAX_LAG_S`` is given up: those periods are not simulated (``overruns``) and t0_wall moves
+on by as much, so stamps stay on the wall clock (a stamp gap in the bag; the new origin is
+announced). Timing in diagnostics: ``publish_lateness_*`` (sample publication after its due
+time: p50/p99/max/mean, s), ``late_samples`` (later than one period), ``tick_interval_*``.
 The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
+
+Fault injection (off by default, for the fault tests; a WARN line at start when on):
+``fault.sensor_silence.axis`` (``''`` = off), ``fault.sensor_silence.start_s`` and
+``fault.sensor_silence.duration_s``: the position-sensor topic of that axis publishes
+nothing for plant times t_k in [start, start + duration) (pressure and ground truth go on),
+counted as ``silenced_samples`` in the axis' diagnostics.
 
 Ground truth stamped t_k holds the true state at t_k and the current applied over the
 period that ended at t_k, [t_(k-1), t_k] (``Plant.truth()``).
 
 Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in real time):
 one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
-late_commands, watchdog_trips, applied_current_A) and one for the node (mode, periods,
-sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands, controller_losses,
-overruns).
+late_commands, watchdog_trips, applied_current_A, silenced_samples) and one for the node
+(mode, periods, sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands,
+controller_losses, overruns, skipped_samples, stamp_origin_ns and the timing figures above).
 
 Parameters are declared with descriptors (units, ranges). Invalid values are refused at
 start (fatal log line with the reason, exit code 2) and at run time (set refused with the
@@ -52,6 +67,7 @@ reason, old value kept). Only the timeouts and ``exit_at_end`` can change at run
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 from dataclasses import fields, replace
@@ -76,6 +92,7 @@ from .params import PlantParams
 from .plant import Plant
 from .scenarios import load_scenario
 from .sensors import DROPOUT_MODES, SensorParams
+from .timing import DelayStats
 
 CLOCK_MODES = ("lockstep", "realtime")
 DIAG_EVERY_PERIODS = 100
@@ -84,8 +101,10 @@ DIAG_WALL_PERIOD_S = 0.1
 """Diagnostics period in real time, s (10 Hz)."""
 SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
-MAX_CATCHUP = 20
-"""Real time / free run: at most this many periods are stepped per timer tick."""
+MAX_LAG_S = 0.25
+"""Real time / free run: a tick later than this (wall, s) gives the lag up instead of catching up."""
+ACK_WAIT_S = 5.0
+"""At the end with exit_at_end: total wall time to wait for subscribers' acknowledgements, s."""
 
 SCALE_KEYS = ("J_t_scale", "beta_e_scale", "friction_scale", "dead_zone_scale")
 PHYSICAL = {  # parameter -> (PlantParams section, field, unit)
@@ -111,10 +130,10 @@ def _irange(lo: int, hi: int) -> list[IntegerRange]:
 
 
 class _AxisStats:
-    __slots__ = ("commands", "rejected", "clamped", "late", "trips", "tripped")
+    __slots__ = ("commands", "rejected", "clamped", "late", "trips", "tripped", "silenced")
 
     def __init__(self):
-        self.commands = self.rejected = self.clamped = self.late = self.trips = 0
+        self.commands = self.rejected = self.clamped = self.late = self.trips = self.silenced = 0
         self.tripped = False
 
 
@@ -142,6 +161,10 @@ class PlantNode(Node):
         self.waiting_s = 0.0
         self.losses = 0
         self.overruns = 0
+        self.skipped = 0
+        self.lateness = DelayStats()      # real time: sample publication after its due time, s
+        self.tick_gap = DelayStats()      # real time: wall time between timer ticks, s
+        self._last_tick_wall = 0.0
         self.start_wall = 0.0
         self.t0_wall_ns = 0
         self._rt_timer = None
@@ -203,6 +226,13 @@ class PlantNode(Node):
                                "too, s", frange=(0.0, 3600.0))
         self.exit_at_end = P("exit_at_end", False, "exit (code 0) at the end of the scenario",
                              read_only=False)
+        # fault injection (off by default): silence one axis's position sensor for a window
+        self.silence_axis = P("fault.sensor_silence.axis", "", "FAULT INJECTION: axis whose position "
+                              "sensor publishes nothing during the window ('' = off)", choices=("", *sc.axes))
+        self.silence_start_s = P("fault.sensor_silence.start_s", 0.0, "FAULT INJECTION: window start, "
+                                 "plant time t_k, s", frange=(0.0, 1e7))
+        self.silence_dur_s = P("fault.sensor_silence.duration_s", 0.0, "FAULT INJECTION: window length, s",
+                               frange=(0.0, 1e7))
         # sensors: defaults are the scenario's settings
         sp0 = sc.sensor_params()
         sens = {}
@@ -247,6 +277,17 @@ class PlantNode(Node):
             raise ParameterError(str(exc)) from None
         self.duration_s = dur if dur > 0 else sc.duration_s
         self._progress_every = max(1, int(round(1.0 / self.plant.period_s)))
+        pn = self.plant.period_ns
+        if self.silence_axis and self.silence_dur_s > 0:
+            # integer ns window [start, end) on the sample grid
+            self._silence = (self.silence_axis, int(round(self.silence_start_s * 1e9)),
+                             int(round((self.silence_start_s + self.silence_dur_s) * 1e9)))
+            self.get_logger().warning(
+                f"FAULT INJECTION on: {self.silence_axis} position sensor silent for t in "
+                f"[{self.silence_start_s:g}, {self.silence_start_s + self.silence_dur_s:g}) s "
+                f"({-(-(self._silence[2] - self._silence[1]) // pn)} samples)")
+        else:
+            self._silence = None
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
@@ -304,7 +345,8 @@ class PlantNode(Node):
         t = self.plant.t_ns
         return t if self.clock_mode == "lockstep" else self.t0_wall_ns + t
 
-    def _publish_sample(self) -> None:
+    def _publish_sample(self, sensors: bool = True) -> None:
+        """Ground truth (and /clock) of t_k; with ``sensors`` also the sensor and pressure samples."""
         p = self.plant
         ns = self._stamp_ns()
         sec, nsec = divmod(ns, cv.NS_PER_S)
@@ -312,25 +354,30 @@ class PlantNode(Node):
             c = self.msg_clock.clock
             c.sec, c.nanosec = sec, nsec
             self.pub_clock.publish(self.msg_clock)
-        meas = p.measure()
+        meas = p.measure()  # every period, published or not: the sensor model's stream stays the same
         truth = p.truth()
+        sil = self._silence
         for a in self.axes:
-            m = meas[a]
-            s = self.msg_sensor[a]
-            s.header.stamp.sec, s.header.stamp.nanosec = sec, nsec
-            s.position[0] = m.position
-            pr = self.msg_pressure[a]
-            pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
-            pr.position[0] = m.p1
-            pr.position[1] = m.p2
+            if sensors:
+                m = meas[a]
+                s = self.msg_sensor[a]
+                s.header.stamp.sec, s.header.stamp.nanosec = sec, nsec
+                s.position[0] = m.position
+                pr = self.msg_pressure[a]
+                pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
+                pr.position[0] = m.p1
+                pr.position[1] = m.p2
+                if sil is not None and a == sil[0] and sil[1] <= p.t_ns < sil[2]:
+                    self.stats[a].silenced += 1
+                else:
+                    self.pub_sensor[a].publish(s)
+                self.pub_pressure[a].publish(pr)
             g = self.msg_truth[a]
             g.header.stamp.sec, g.header.stamp.nanosec = sec, nsec
             tr = truth[a]
             gp = g.position
             for i, key in enumerate(GROUND_TRUTH_FIELDS):
                 gp[i] = tr[key]
-            self.pub_sensor[a].publish(s)
-            self.pub_pressure[a].publish(pr)
             self.pub_truth[a].publish(g)
             self._answered[a] = False
         self.t_pub = p.t_ns
@@ -397,6 +444,7 @@ class PlantNode(Node):
         else:
             self.mode = "realtime"
             self._start_wall_timer()
+            self._publish_diagnostics()  # announces stamp_origin_ns before the first sample
         self.get_logger().info(f"graph ready: {self.mode} run started")
         if self.n_end <= 0:
             self._finish()
@@ -406,6 +454,7 @@ class PlantNode(Node):
     def _start_wall_timer(self) -> None:
         self._rt_origin_wall = time.monotonic()
         self._rt_origin_k = self.plant.k
+        self._last_tick_wall = 0.0
         if self._rt_timer is None:
             self._rt_timer = self.create_timer(self.plant.period_s, self._wall_tick, clock=self._steady)
         else:
@@ -432,15 +481,27 @@ class PlantNode(Node):
     def _wall_tick(self) -> None:
         if self.mode not in ("realtime", "free_run"):
             return
-        target = self._rt_origin_k + int((time.monotonic() - self._rt_origin_wall) / self.plant.period_s)
+        now = time.monotonic()
+        rt = self.mode == "realtime"
+        if rt and self._last_tick_wall:
+            self.tick_gap.add(now - self._last_tick_wall)
+        self._last_tick_wall = now
+        period = self.plant.period_s
+        target = self._rt_origin_k + int((now - self._rt_origin_wall) / period)
         steps = target - self.plant.k
         if steps <= 0:
             return
-        if steps > MAX_CATCHUP:
-            self.overruns += steps - MAX_CATCHUP
-            self._rt_origin_k -= steps - MAX_CATCHUP  # give up the lost periods, keep the pace
-            steps = MAX_CATCHUP
-        now = time.monotonic()
+        if steps * period > MAX_LAG_S:
+            drop = steps - 1  # give the lag up: these periods are not simulated
+            self.overruns += drop
+            self._rt_origin_k -= drop
+            if rt:
+                self.t0_wall_ns += drop * self.period_ns  # stamps stay on the wall clock
+            self.get_logger().warning(f"{drop * period:.3f} s behind the wall clock: {drop} periods given up "
+                                      f"(overruns {self.overruns})")
+            steps = 1
+            if rt:
+                self._publish_diagnostics()  # the new stamp origin
         currents = {}
         for a in self.axes:
             st = self.stats[a]
@@ -448,7 +509,7 @@ class PlantNode(Node):
                 if not st.tripped:
                     st.tripped = True
                     st.trips += 1
-                    if self.mode == "realtime":
+                    if rt:
                         self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
                                                   "watchdog centres the valve (0 A)")
                 self._current[a] = 0.0
@@ -456,11 +517,19 @@ class PlantNode(Node):
                 st.tripped = False
                 self.get_logger().info(f"{a}: commands again, watchdog released")
             currents[a] = self._current[a]
-        for _ in range(steps):  # every period's sample is published (recorders want them all)
+        # catch up: every period is integrated and its ground truth published; only the newest
+        # sensor/pressure sample goes out (the older ones are stale)
+        for i in range(steps):
             if self._step(currents):
                 self._finish()
                 return
-            self._publish_sample()
+            last = i == steps - 1
+            self._publish_sample(sensors=last)
+            if not last:
+                self.skipped += 1
+        if rt:
+            due = self._rt_origin_wall + (self.plant.k - self._rt_origin_k) * period
+            self.lateness.add(time.monotonic() - due)
 
     def _supervise(self) -> None:
         if self.mode == "waiting":
@@ -495,10 +564,12 @@ class PlantNode(Node):
         if self.exit_at_end:
             # reliable delivery of the last samples before the process goes (acks ride on the DDS
             # heartbeat, so this takes up to a heartbeat period, ~3 s with Fast DDS defaults)
+            end = time.monotonic() + ACK_WAIT_S  # one budget for all (a dead subscriber never acks)
             for pub in self._all_publishers():
-                if not pub.wait_for_all_acked(Duration(seconds=5.0)):
+                left = max(end - time.monotonic(), 0.01)
+                if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
                     self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the "
-                                              "last messages within 5 s")
+                                              f"last messages within {ACK_WAIT_S:g} s")
             self.done = True
 
     def _all_publishers(self):
@@ -522,7 +593,7 @@ class PlantNode(Node):
                 f"plant_node/{a}", f"drillarm/{a}", level, msg,
                 {"commands": st.commands, "rejected_nonfinite": st.rejected, "clamped": st.clamped,
                  "late_commands": st.late, "watchdog_trips": st.trips, "watchdog_active": st.tripped,
-                 "applied_current_A": float(p.applied_current[a])}))
+                 "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced}))
             if level != "OK":
                 worst = "WARN"
         if self.mode == "free_run":
@@ -533,12 +604,24 @@ class PlantNode(Node):
             "plant_node", "drillarm", worst, node_msg,
             {"mode": self.mode, "clock_mode": self.clock_mode, "scenario": p.scenario.name,
              "periods": p.k, "sim_time_s": p.t, "wall_s": wall, "waiting_time_s": self.waiting_s,
-             "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end}))
+             "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end,
+             "skipped_samples": self.skipped,
+             "stamp_origin_ns": self.t0_wall_ns if self.clock_mode == "realtime" else 0,
+             "late_samples": self.lateness.count_above(p.period_s),
+             **self.lateness.summary("publish_lateness"), **self.tick_gap.summary("tick_interval")}))
         self.pub_diag.publish(cv.diagnostic_array(ns, statuses))
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    # Own SIGINT/SIGTERM handling (as recorder_node): the handler only sets a flag, checked between
+    # bounded spin slices, so a stop never lands inside a callback (rclpy's handler shuts the
+    # context down under a running timer callback, whose publish then raises).
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = None
     code = 0
     try:
@@ -552,7 +635,7 @@ def main(args: list[str] | None = None) -> int:
         ex = EventsExecutor()
         ex.add_node(node)
         # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not stop:
             ex.spin_once(timeout_sec=0.1)
         code = node.exit_code
         ex.shutdown()
