@@ -13,7 +13,7 @@ Subscribes per axis ``/drillarm/<axis>/sensor`` and ``.../pressure``; publishes
 ``.../valve_current`` (stamped with the sample it answers), ``.../reference`` (r, r_dot at
 that sample), ``.../estimate`` (ESO z1..z4, controllers with an ESO) and ``/diagnostics``.
 
-Lockstep (``clock_mode: lockstep``, sets ``use_sim_time``): the period-k command is
+Lockstep (``clock_mode: lockstep``): the period-k command is
 computed when the complete sample set of t_k (sensor and pressure of the axis, both
 stamped t_k) has arrived, never on a timer: rclpy delivers ``/clock`` (the time source's
 own subscription) and the samples on separate topics without an ordering guarantee, so a
@@ -24,14 +24,36 @@ coalesced ticks when /clock ran fast). Triggering on the sample set makes the no
 u_k from y_k exactly as ``simulate`` does: the DDS run reproduces the offline run bit for bit.
 A sample set that stays incomplete for ``stale_timeout_s`` (wall) is answered with 0 A.
 
-Real time (``clock_mode: realtime``): a wall-clock timer at ``rate_hz``; each tick uses
-the latest sample of each axis (reference time = sample stamp - stamp of the first sample
-seen, i.e. the plant's t_k when the controller was up before the plant started).
+The node needs no ROS clock: commands and diagnostics carry the stamps of the samples they
+answer, so ``use_sim_time`` is forced off and the node does not subscribe to ``/clock``
+(rclpy's time source raises on a /clock message with a negative stamp, which would kill
+the node; a /clock that jumps has no way to reach the valve).
 
-Bad input: a non-finite measurement, or no fresh sensor/pressure sample within
-``stale_timeout_s``, gives 0 A and an ERROR diagnostic at once; when good data returns the
-controller is re-initialised from the current measurement (bumpless restart, ``reset``)
-and control resumes. A reference outside the axis limits is clipped and counted.
+Real time (``clock_mode: realtime``): a wall-clock timer at ``rate_hz`` paces the loop; a
+tick computes the command of an axis from its newest sensor sample (with the latest
+pressures) when that sample has not been answered yet. When none has come since the last
+answer, the valve keeps the last command (ZOH, the plant holds it) and the sample is
+answered the moment it arrives (``late_answers``; ``no_new_sample_ticks`` counts such
+ticks): at most one command per tick period and one answer per sample; stale input gives
+0 A every tick (stamped with the last sample) and an ERROR until fresh samples come. Samples
+that came and went between two answers count in ``skipped_samples``. The timer is
+phase-aligned to the sample arrivals (``ALIGN_MARGIN`` of a period after the mean arrival
+delay, measured as receipt system time - stamp), at the first samples and every
+``REALIGN_PERIOD_S``, so plant and controller timers do not beat. Reference
+time = sample stamp - ``stamp_origin_ns`` announced by the plant on /diagnostics (its t_k,
+also for a controller restarted in the middle of a run; until it is known no command goes
+out, and after ``ORIGIN_WAIT_S`` without it the stamp of the first sample seen is taken).
+Statistics start with the first sample: ``deadline_misses`` counts samples not answered
+within one period of their arrival (answered late or skipped); ``response_time_*`` is the
+time from the arrival of a sample to its command (p50/p99/max, s).
+
+Bad input: a non-finite or implausible measurement (position beyond the axis range by more
+than ``POSITION_MARGIN`` of the range, a pressure outside ``PRESSURE_RANGE_PA``; counted in
+``rejected_inputs`` = ``rejected_nonfinite`` + ``rejected_out_of_range``), or no fresh
+sensor/pressure sample within ``stale_timeout_s``, gives 0 A and an ERROR diagnostic at once;
+when good data returns the controller is re-initialised from the current measurement
+(bumpless restart, ``reset``: u starts from 0 A, rate-limited by du_max) and control
+resumes. A reference outside the axis limits is clipped and counted.
 A non-finite controller output is replaced by 0 A and counted. Invalid parameters (e.g.
 Nc > Np, a negative weight, a zero rate) are refused with the reason: at start the node
 logs it and exits with code 2; at run time the set is refused and the old value kept.
@@ -39,6 +61,7 @@ logs it and exits with code 2; at run time the set is refused and the old value 
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import time
 
@@ -47,6 +70,7 @@ import rclpy
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.types import MESSAGE_TYPES
+from drillarm_plant.timing import DelayStats
 from rcl_interfaces.msg import (
     FloatingPointRange,
     ParameterDescriptor,
@@ -73,6 +97,18 @@ DEFAULT_BY_KIND = {"eso_mpc": "pltv_mpc", "pid": "pid", "adrc": "adrc"}
 RUNTIME = ("rate_hz", "stale_timeout_s")
 MATCH_WAIT_S = 2.0
 """Before its first command the node waits up to this long for the plant's subscription to match."""
+POSITION_MARGIN = 0.1
+"""A measured position more than this fraction of the axis range outside the range is rejected."""
+PRESSURE_RANGE_PA = (-1.0e6, 50.0e6)
+"""Plausible chamber-pressure readings, Pa (twice the 25 MPa transducer range of SPEC 2.6)."""
+ORIGIN_WAIT_S = 0.5
+"""Real time: wait this long (wall) for the plant's stamp_origin_ns before using the first sample's stamp."""
+ALIGN_MARGIN = 0.25
+"""Real time: ticks come this fraction of a period after the mean arrival of the samples."""
+ALIGN_AFTER_SAMPLES = 200
+"""Real time: first phase alignment after this many samples (the mean arrival delay has settled)."""
+REALIGN_PERIOD_S = 5.0
+"""Real time: re-align the timer phase this often, s."""
 
 
 class ParameterError(ValueError):
@@ -89,6 +125,8 @@ class _Axis:
     def __init__(self, name: str, y_min: float, y_max: float):
         self.name = name
         self.y_min, self.y_max = y_min, y_max
+        m = POSITION_MARGIN * (y_max - y_min)
+        self.y_lo, self.y_hi = y_min - m, y_max + m   # plausible measured positions
         self.ctrl = None
         self.table: ReferenceTable | None = None
         self.vel_table: list[float] = []
@@ -107,12 +145,18 @@ class _Axis:
         # counters
         self.steps = 0
         self.rejected = 0
+        self.rejected_nonfinite = 0
+        self.rejected_range = 0
         self.stale = 0
         self.clipped = 0
         self.nonfinite_out = 0
         self.deadline_misses = 0
         self.resets = 0
-        self.repeated = 0
+        self.held = 0                     # real time: ticks without a new sample (last command held)
+        self.waiting = False              # real time: answer the next sample on arrival (tick found none)
+        self.late_answers = 0             # real time: samples answered on arrival, after their tick
+        self.skipped = 0                  # real time: samples never answered (a newer one came first)
+        self.response = DelayStats()      # real time: sample arrival -> command published, s
         self.off_grid = 0
         self.solve_sum = 0.0
         self.solve_max = 0.0
@@ -137,8 +181,13 @@ class ControllerNode(Node):
         self.step_count = 0
         self._last_diag_wall = time.monotonic()
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
+        self._plant_origin_ns: int | None = None
+        self._first_sample: tuple[int, float] | None = None   # (stamp ns, monotonic arrival)
         self._timer = None
-        self._last_tick = 0.0
+        self._align_timer = None
+        self._arrivals = 0                # real time: sensor samples received (all axes)
+        self._delay_avg_s: float | None = None   # mean arrival delay (receipt - stamp), s
+        self._next_align = 0.0
         self._make_endpoints()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
@@ -308,8 +357,11 @@ class ControllerNode(Node):
 
     # --- endpoints --------------------------------------------------------------------------
     def _make_endpoints(self) -> None:
-        if self.clock_mode == "lockstep" and not self.get_parameter("use_sim_time").value:
-            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+        if self.get_parameter("use_sim_time").value:
+            # no ROS clock needed (see the module docstring): no /clock subscription
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+            self.get_logger().info("use_sim_time ignored: commands carry the stamps of the samples they "
+                                   "answer; the node does not subscribe to /clock")
         jt = MESSAGE_TYPES["sensor"]
         self.pub_cmd, self.pub_ref, self.pub_est = {}, {}, {}
         self.msg_cmd, self.msg_ref, self.msg_est = {}, {}, {}
@@ -327,6 +379,9 @@ class ControllerNode(Node):
             self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), qos.LOOP)
             self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
                                      lambda m, a=a: self._on_pressure(a, m), qos.LOOP)
+        if self.clock_mode == "realtime":  # the plant announces its stamp origin there
+            self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
+                                     qos.DIAGNOSTICS)
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_sensor(self, a: str, msg) -> None:
@@ -334,6 +389,8 @@ class ControllerNode(Node):
         ns = cv.stamp_to_ns(msg.header.stamp)
         ax.s_ns, ax.y, ax.s_wall = ns, cv.sensor_value(msg), time.monotonic()
         self._arrived(ax, ns)
+        if self._timer is not None:
+            self._track_phase(ns)
 
     def _on_pressure(self, a: str, msg) -> None:
         ax = self.ax[a]
@@ -341,13 +398,42 @@ class ControllerNode(Node):
         ax.p_ns, (ax.p1, ax.p2), ax.p_wall = ns, cv.pressure_values(msg), time.monotonic()
         self._arrived(ax, ns)
 
+    def _on_diagnostics(self, msg) -> None:
+        for st in msg.status:
+            if st.name != "plant_node":
+                continue
+            for kv in st.values:
+                if kv.key == "stamp_origin_ns":
+                    try:
+                        origin = int(kv.value)
+                    except ValueError:
+                        return
+                    if origin > 0 and origin != self._plant_origin_ns:
+                        self._plant_origin_ns = origin
+                        if self._origin_ns is not None and origin != self._origin_ns:
+                            moved = (origin - self._origin_ns) * 1e-9
+                            self.get_logger().warning(f"plant stamp origin moved by {moved:+.3f} s: "
+                                                      "reference time follows the plant's t_k")
+                        self._origin_ns = origin
+                    return
+
     def _arrived(self, ax: _Axis, ns: int) -> None:
         if self._origin_ns is None:
-            self._origin_ns = ns
+            now = time.monotonic()
+            if self._first_sample is None:
+                self._first_sample = (ns, now)
+            elif now - self._first_sample[1] > ORIGIN_WAIT_S:
+                self._origin_ns = self._first_sample[0]
+                self.get_logger().warning(f"no stamp_origin_ns from the plant within {ORIGIN_WAIT_S} s: "
+                                          "reference time counted from the first sample")
         if ns > ax.pending_ns:
             ax.pending_ns, ax.pending_wall = ns, time.monotonic()
         if self.clock_mode == "lockstep" and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns:
             self._control(ax, ns, ax.y, ax.p1, ax.p2)
+        elif ax.waiting and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and not ax.bad:
+            ax.waiting = False  # real time: the tick found nothing new; this sample is answered now
+            ax.late_answers += 1
+            self._answer(ax)
 
     # --- control --------------------------------------------------------------------------
     def _reference(self, ax: _Axis, t_ns: int) -> np.ndarray:
@@ -385,6 +471,14 @@ class ControllerNode(Node):
         if not bad and not (math.isfinite(y) and math.isfinite(p1) and math.isfinite(p2)):
             bad, detail = "non-finite measurement", f"position {y!r}, p1 {p1!r}, p2 {p2!r}"
             ax.rejected += 1
+            ax.rejected_nonfinite += 1
+        elif not bad and not (ax.y_lo <= y <= ax.y_hi and PRESSURE_RANGE_PA[0] <= p1 <= PRESSURE_RANGE_PA[1]
+                              and PRESSURE_RANGE_PA[0] <= p2 <= PRESSURE_RANGE_PA[1]):
+            bad = "implausible measurement"
+            detail = (f"position {y!r} (plausible {ax.y_lo:g}..{ax.y_hi:g}), p1 {p1!r}, p2 {p2!r} (plausible "
+                      f"{PRESSURE_RANGE_PA[0]:g}..{PRESSURE_RANGE_PA[1]:g} Pa)")
+            ax.rejected += 1
+            ax.rejected_range += 1
         if bad:
             u = 0.0
             ax.need_reset = True
@@ -411,8 +505,8 @@ class ControllerNode(Node):
             st = float(d.get("solve_time_s", 0.0))
             ax.solve_sum += st
             ax.solve_max = max(ax.solve_max, st)
-            if st > self.period_ns * 1e-9:
-                ax.deadline_misses += 1
+            if st > self.period_ns * 1e-9 and self.clock_mode == "lockstep":
+                ax.deadline_misses += 1  # (real time: counted from the response time in _tick)
             if not math.isfinite(u):
                 ax.nonfinite_out += 1
                 u = 0.0
@@ -451,23 +545,68 @@ class ControllerNode(Node):
             self.pub_est[a].publish(e)
 
     def _tick(self) -> None:
-        """Real time: one control step per axis with the latest samples."""
+        """Real time: a control step for each axis with a new sample (see the module docstring)."""
+        if self._origin_ns is None:
+            return  # reference time unknown yet: no command (the plant's watchdog keeps the valve centred)
         now = time.monotonic()
-        late = self._last_tick and (now - self._last_tick) > 2.0 / self.rate_hz
-        self._last_tick = now
         for ax in self.ax.values():
-            if late:
-                ax.deadline_misses += 1
-            if ax.s_ns < 0 and ax.p_ns < 0:
+            ax.waiting = False
+            if ax.s_ns < 0 or ax.p_ns < 0:
                 continue  # nothing to answer yet
-            stale = detail = ""
             age_s, age_p = now - ax.s_wall, now - ax.p_wall
             if age_s > self.stale_timeout_s or age_p > self.stale_timeout_s:
                 stale = "stale sensor" if age_s > self.stale_timeout_s else "stale pressure"
-                detail = f"no sample for {max(age_s, age_p):.3f} s"
-            elif ax.s_ns <= ax.answered_ns:
-                ax.repeated += 1
-            self._control(ax, max(ax.s_ns, 0), ax.y, ax.p1, ax.p2, stale, detail)
+                # 0 A every tick (stamped with the last sample; no new answer) until fresh samples come
+                self._control(ax, max(ax.s_ns, 0), ax.y, ax.p1, ax.p2, stale,
+                              f"no sample for {max(age_s, age_p):.3f} s")
+                continue
+            if ax.s_ns <= ax.answered_ns:
+                ax.held += 1      # nothing new: the plant holds the last command
+                ax.waiting = True  # answer the sample when it arrives (_arrived)
+                continue
+            self._answer(ax)
+
+    def _answer(self, ax: _Axis) -> None:
+        """Real time: the command for the newest sample of ``ax``, with the timing statistics."""
+        if ax.answered_ns >= 0 and not ax.bad:
+            gap = (ax.s_ns - ax.answered_ns) // self.period_ns - 1
+            if gap > 0:
+                ax.skipped += gap
+                ax.deadline_misses += gap
+        arrival = ax.s_wall
+        self._control(ax, ax.s_ns, ax.y, ax.p1, ax.p2)
+        resp = time.monotonic() - arrival
+        ax.response.add(resp)
+        if resp * self.rate_hz > 1.0:
+            ax.deadline_misses += 1
+
+    def _track_phase(self, ns: int) -> None:
+        """Real time: mean arrival delay of the samples; (re-)align the timer phase to it."""
+        d = (time.time_ns() - ns) * 1e-9  # receipt - stamp: both on the system clock of this host
+        self._arrivals += 1
+        avg = self._delay_avg_s
+        self._delay_avg_s = d if avg is None else avg + 0.01 * (d - avg)
+        if self._arrivals < ALIGN_AFTER_SAMPLES or self._align_timer is not None or self._origin_ns is None:
+            return
+        now = time.monotonic()
+        if now < self._next_align:
+            return
+        # the next tick at (stamp + mean delay + margin): this sample came d after its stamp
+        wait = self._delay_avg_s + ALIGN_MARGIN / self.rate_hz - d
+        if wait <= 0.0:
+            return  # a late arrival: align on another one
+        self._next_align = now + REALIGN_PERIOD_S
+        self._align_timer = self.create_timer(wait, self._align, clock=self._steady)
+
+    def _align(self) -> None:
+        t = self._align_timer
+        if t is not None:
+            t.cancel()
+            self.destroy_timer(t)
+        self._align_timer = None
+        if self._timer is not None:
+            self._timer.reset()
+        self._tick()
 
     def _supervise(self) -> None:
         now = time.monotonic()
@@ -505,15 +644,26 @@ class ControllerNode(Node):
                  "solve_time_max_s": ax.solve_max, "solver_status": str(d.get("qp_status", status)),
                  "controller_status": str(status), "fallbacks": int(d.get("fallbacks", 0)),
                  "deadline_misses": ax.deadline_misses, "rejected_inputs": ax.rejected,
+                 "rejected_nonfinite": ax.rejected_nonfinite, "rejected_out_of_range": ax.rejected_range,
                  "stale_events": ax.stale, "reference_clipped": ax.clipped,
                  "nonfinite_outputs": ax.nonfinite_out, "resets": ax.resets,
-                 "repeated_samples": ax.repeated, "off_grid_samples": ax.off_grid,
-                 "last_command_A": float(ax.last_u)}))
+                 "no_new_sample_ticks": ax.held, "late_answers": ax.late_answers,
+                 "skipped_samples": ax.skipped,
+                 "off_grid_samples": ax.off_grid, "last_command_A": float(ax.last_u),
+                 **(ax.response.summary("response_time") if self.clock_mode == "realtime" else {})}))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
+    # Own SIGINT/SIGTERM handling (as recorder_node): the handler only sets a flag, checked between
+    # bounded spin slices, so a stop never lands inside a callback (rclpy's handler shuts the
+    # context down under a running timer callback, whose publish then raises).
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
     node = None
     try:
         try:
@@ -526,7 +676,7 @@ def main(args: list[str] | None = None) -> int:
         ex = EventsExecutor()
         ex.add_node(node)
         # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
-        while rclpy.ok() and not node.done:
+        while rclpy.ok() and not node.done and not stop:
             ex.spin_once(timeout_sec=0.1)
         ex.shutdown()
     except KeyboardInterrupt:
