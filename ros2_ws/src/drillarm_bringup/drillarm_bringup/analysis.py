@@ -28,12 +28,14 @@ moves it (its reference per the scenario file; for a bag naming no known scenari
 recorded reference: ``max r > min r``); others are left out of scores.json (named in
 report.md).
 
-Latency (report only; needs the recorder's receive times): ``turnaround`` = receive time of
-the command minus receive time of the sensor sample it answers (both taken by the recorder,
-so one clock: controller reaction as seen on the graph, any mode); ``command_latency`` =
-receive time of the command minus the stamp of the sample it answers, only for ``realtime``
-runs (wall-clock stamps; in lockstep stamps are sim time). The stamps are the nominal sample
-times, so when the plant runs behind its schedule the command latency includes that lag.
+Latency (report only; needs the recorder's receive times), over the samples answered (the
+first command stamped with a sensor sample's stamp; repeated commands are left out):
+``turnaround`` = receive time of the command minus receive time of the sensor sample it
+answers (both taken by the recorder, so one clock: controller reaction as seen on the graph,
+any mode); ``command_latency`` = receive time of the command minus the stamp of the sample it
+answers, only for ``realtime`` runs (wall-clock stamps; in lockstep stamps are sim time). The
+stamps are the nominal sample times, so when the plant publishes late the command latency
+includes that lag.
 
 Controller diagnostics: every numeric value of every DiagnosticStatus on /diagnostics, per
 status name and key: last, median, p99 and max over the diagnostics messages (so a windowed
@@ -298,20 +300,26 @@ def load_run(bag_dir: Path | str) -> RunData:
 
 
 def _latency(sensor: _Series | None, cmd: _Series | None, mode: str) -> dict[str, float]:
+    """Per sample answered: the first command stamped with a sensor sample's stamp. Repeats
+    (a realtime controller sends 0 A every tick with the last stamp while its input is stale,
+    e.g. after the plant has ended) answer nothing new and would only measure the outage."""
     if not sensor or not cmd or not cmd.stamps:
         return {}
     sensor_recv: dict[int, int] = {}
     for s, r in zip(sensor.stamps, sensor.recv, strict=True):
         sensor_recv.setdefault(s, r)
-    turn = [(r - sensor_recv[s]) * 1e-9 for s, r in zip(cmd.stamps, cmd.recv, strict=True)
-            if s in sensor_recv]
+    answers: dict[int, int] = {}
+    for s, r in zip(cmd.stamps, cmd.recv, strict=True):
+        if s in sensor_recv:
+            answers.setdefault(s, r)
+    turn = [(r - sensor_recv[s]) * 1e-9 for s, r in answers.items()]
     out: dict[str, float] = {}
     if turn:
         q = _quantiles(turn)
         out.update(turnaround_median_s=q["median"], turnaround_p99_s=q["p99"], turnaround_max_s=q["max"],
                    n=float(len(turn)))
-    if mode == "realtime":
-        lat = [(r - s) * 1e-9 for s, r in zip(cmd.stamps, cmd.recv, strict=True)]
+    if mode == "realtime" and answers:
+        lat = [(r - s) * 1e-9 for s, r in answers.items()]
         q = _quantiles(lat)
         out.update(command_latency_median_s=q["median"], command_latency_p99_s=q["p99"],
                    command_latency_max_s=q["max"])
@@ -424,7 +432,7 @@ def report_markdown(scores: Sequence[dict[str, Any]], plots: dict[str, list[str]
                         f"p99 {lat['command_latency_p99_s'] * 1e3:.3f} ms")
             lines.append(txt)
         diag_rows = [(name, k, v) for name, keys in s["diagnostics"].items() for k, v in keys.items()
-                     if name != "recorder" or k in ("gaps", "late", "messages")]
+                     if name != "recorder" or k in ("gaps", "late", "loss_gaps", "messages")]
         if diag_rows:
             lines += ["", "| diagnostics status | key | last | median | p99 | max |",
                       "|---|---|---|---|---|---|"]

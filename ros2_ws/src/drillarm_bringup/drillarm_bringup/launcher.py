@@ -54,7 +54,8 @@ class RunSpec:
 
     @property
     def bag_name(self) -> str:
-        return f"{self.scenario}_{self.controller}_{self.mode}"
+        scn = Path(self.scenario).stem if self.scenario.endswith((".yaml", ".yml")) else self.scenario
+        return f"{scn}_{Path(self.controller).stem}_{self.mode}"
 
 
 def _env() -> dict[str, str]:
@@ -67,23 +68,22 @@ def _env() -> dict[str, str]:
 def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
     """The three nodes of one run, configured for ``spec`` (not started)."""
     scenario = load_scenario(spec.scenario)
-    lockstep = spec.mode == "lockstep"
     logs = spec.out_dir / "logs" / spec.bag_name
-    common = {"use_sim_time": lockstep}
+    # no node runs on sim time: the plant is the clock; controller and recorder work from stamps
     plant = NodeProcess(
         "plant_node", "drillarm_plant", "plant_node",
-        params={**common, "use_sim_time": False, "scenario": spec.scenario, "clock_mode": spec.mode,
+        params={"use_sim_time": False, "scenario": spec.scenario, "clock_mode": spec.mode,
                 "period_s": spec.period_s, "exit_at_end": True, "wait_for_subscribers": 2,
                 **spec.plant_params},
         log_path=logs / "plant_node.log")
     controller = NodeProcess(
         "controller_node", "drillarm_control", "controller_node",
-        params={**common, "scenario": spec.scenario, "controller": spec.controller, "clock_mode": spec.mode,
+        params={"scenario": spec.scenario, "controller": spec.controller, "clock_mode": spec.mode,
                 "rate_hz": 1.0 / spec.period_s, **spec.controller_params},
         params_files=list(spec.params_files), log_path=logs / "controller_node.log")
     recorder = NodeProcess(
         "recorder_node", "drillarm_bringup", "recorder_node",
-        params={**common, "out_dir": str(spec.out_dir), "name": spec.bag_name,
+        params={"out_dir": str(spec.out_dir), "name": spec.bag_name,
                 "axes": list(scenario.axes), "scenario": spec.scenario,
                 "controller": spec.controller, "mode": spec.mode},
         log_path=logs / "recorder_node.log")
@@ -185,10 +185,20 @@ def run_graph(spec: RunSpec) -> Path:
     return bag_dir
 
 
+def _scenario_arg(value: str) -> str:
+    """A shipped scenario name or the path of a scenario YAML file (checked by loading it)."""
+    try:
+        load_scenario(value)
+    except (ValueError, OSError) as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return value
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="launch", description=__doc__.split("\n\n")[0])
-    p.add_argument("--scenario", action="append", choices=list_scenarios(),
-                   help=f"scenario to run (repeatable; default {' and '.join(DEFAULT_SCENARIOS)})")
+    p.add_argument("--scenario", action="append", type=_scenario_arg, metavar="NAME|FILE.yaml",
+                   help=f"scenario to run: {', '.join(list_scenarios())} or a scenario YAML file "
+                        f"(repeatable; default {' and '.join(DEFAULT_SCENARIOS)})")
     p.add_argument("--controller", default="pltv_mpc",
                    help="named controller configuration (default pltv_mpc)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="clock mode (default lockstep)")

@@ -18,7 +18,9 @@ Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
 - Chunks of ``chunk_size_kib`` and a flush every ``flush_period_s`` of wall time: a SIGKILL
   loses at most that much.
 - SIGINT / SIGTERM: the bag is finalised (MCAP summary, ``metadata.yaml``) and the node exits 0.
-- An existing bag folder is never overwritten: the node logs an error and exits with code 2.
+- An existing bag folder is never overwritten: with an explicit ``name`` the node logs an
+  error and exits with code 2; with the default name (``drillarm_<YYYYmmdd-HHMMSS>``) a taken
+  name gets a suffix ``_1``, ``_2``, ... (a restarted recorder starts a new bag).
 - Self-describing: parameters ``scenario``, ``controller``, ``mode``, ``axes``, ``period_s`` are
   written to the MCAP metadata record ``drillarm`` (at start) and ``metadata.yaml`` custom_data.
 
@@ -30,6 +32,13 @@ and the last stamp, ``round((last - first) / period) + 1 - (received - late)``, 
 that sample or the message was lost before the recorder (a reliable KEEP_LAST reader that
 falls more than ``depth`` messages behind); the two cannot be told apart here. The end-of-run
 log also compares each topic's count with the number of ``/clock`` ticks.
+
+Which topic says what: the plant publishes ``ground_truth`` (and ``/clock`` in lockstep) for
+every period, so their gaps (``loss_gaps``) are messages lost on the way or periods a
+realtime plant gave up; a realtime plant that catches up after a stall skips the stale
+``sensor``/``pressure`` samples on purpose (its ``skipped_samples``). On the controller's
+topics a gap is a sample it did not answer and a *late* message a repeated stamp (a realtime
+controller with stale input sends 0 A every tick stamped with the last sample).
 """
 from __future__ import annotations
 
@@ -93,6 +102,19 @@ class RecorderParams:
     def bag_name(self) -> str:
         return self.name or time.strftime("drillarm_%Y%m%d-%H%M%S")
 
+    def open_bag(self, **kw) -> BagWriter:
+        """A new bag folder in ``out_dir``: ``name`` or, by default, a fresh time-stamped name
+        (suffix ``_N`` when taken). FileExistsError for an explicit name that exists."""
+        base = self.bag_name()
+        for i in range(1000):
+            name = base if i == 0 else f"{base}_{i}"
+            try:
+                return BagWriter(Path(self.out_dir) / name, **kw)
+            except FileExistsError:
+                if self.name:
+                    raise
+        raise FileExistsError(f"no free bag folder name {base}_N in {self.out_dir}")
+
 
 @dataclass
 class TopicStats:
@@ -123,6 +145,11 @@ class RecorderStats:
         gaps = sum(s.gaps(period_ns) for s in self.topics.values())
         late = sum(s.late for s in self.topics.values())
         return n, gaps, late
+
+    def loss_gaps(self, period_ns: int) -> int:
+        """Gaps on the topics the plant publishes every period (ground truth, /clock)."""
+        return sum(s.gaps(period_ns) for s in self.topics.values()
+                   if s.topic == topics.CLOCK or s.topic.endswith("/ground_truth"))
 
 
 def reader_qos(contract, depth: int):
@@ -193,12 +220,12 @@ class Recorder:
         self.node = node
         self.params = params
         self.log = node.get_logger()
-        self.bag_dir = Path(params.out_dir) / params.bag_name()
         self.custom = {"scenario": params.scenario, "controller": params.controller, "mode": params.mode,
                        "axes": ",".join(params.axes), "period_s": repr(float(params.period_s)),
                        "recorder": "drillarm_bringup/recorder_node"}
-        self.bag = BagWriter(self.bag_dir, chunk_size=params.chunk_size_kib * 1024,
-                             compression=params.compression, custom_data=self.custom)
+        self.bag = params.open_bag(chunk_size=params.chunk_size_kib * 1024, compression=params.compression,
+                                   custom_data=self.custom)
+        self.bag_dir = self.bag.path
         self.bag.add_metadata("drillarm", self.custom)
         self.period_ns = int(round(params.period_s * NS))
         self.stats = RecorderStats()
@@ -228,6 +255,7 @@ class Recorder:
         rate = (n - n_prev) / (now - t_prev) if now > t_prev else 0.0
         self._last_diag = (now, n)
         values: dict[str, object] = {"messages": n, "gaps": gaps, "late": late,
+                                     "loss_gaps": self.stats.loss_gaps(self.period_ns),
                                      "messages_per_s": round(rate, 1),
                                      "bytes_written": self.bag.bytes_written, "bag": str(self.bag_dir)}
         for s in self.stats.topics.values():
