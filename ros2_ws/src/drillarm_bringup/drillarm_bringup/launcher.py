@@ -74,12 +74,13 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
         "plant_node", "drillarm_plant", "plant_node",
         params={"use_sim_time": False, "scenario": spec.scenario, "clock_mode": spec.mode,
                 "period_s": spec.period_s, "exit_at_end": True, "wait_for_subscribers": 2,
+                "wait_for_truth_subscribers": 1,
                 **spec.plant_params},
         log_path=logs / "plant_node.log")
     controller = NodeProcess(
         "controller_node", "drillarm_control", "controller_node",
         params={"scenario": spec.scenario, "controller": spec.controller, "clock_mode": spec.mode,
-                "rate_hz": 1.0 / spec.period_s, **spec.controller_params},
+                "rate_hz": 1.0 / spec.period_s, "wait_for_subscribers": 1, **spec.controller_params},
         params_files=list(spec.params_files), log_path=logs / "controller_node.log")
     recorder = NodeProcess(
         "recorder_node", "drillarm_bringup", "recorder_node",

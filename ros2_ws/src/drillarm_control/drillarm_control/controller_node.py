@@ -64,6 +64,7 @@ import math
 import signal
 import sys
 import time
+from copy import copy
 
 import numpy as np
 import rclpy
@@ -97,6 +98,13 @@ DEFAULT_BY_KIND = {"eso_mpc": "pltv_mpc", "pid": "pid", "adrc": "adrc"}
 RUNTIME = ("rate_hz", "stale_timeout_s")
 MATCH_WAIT_S = 2.0
 """Before its first command the node waits up to this long for the plant's subscription to match."""
+READER_DEPTH = 1
+"""Reader queue of the sample topics: only the newest sample counts. In lockstep the plant has one
+sample out at a time; a controller that fell behind (a free-running plant after a restart, a
+stall in real time) goes on from the newest sample instead of working through a backlog whose
+answers the plant would apply in a burst (a current jump at the valve)."""
+READY_WAIT_S = 30.0
+"""With wait_for_subscribers > 0: subscribe to the samples after at most this long anyway, s."""
 POSITION_MARGIN = 0.1
 """A measured position more than this fraction of the axis range outside the range is rejected."""
 PRESSURE_RANGE_PA = (-1.0e6, 50.0e6)
@@ -232,6 +240,11 @@ class ControllerNode(Node):
         self.rate_hz = P("rate_hz", 1000.0, "control rate, Hz (Ts = 1/rate_hz; lockstep: must equal the "
                          "plant's 1/period_s)", read_only=False, frange=(1e-3, 1e5))
         self.period_ns = int(round(1e9 / self.rate_hz))
+        self.wait_subs = P("wait_for_subscribers", 0, "subscribe to the samples only when each output topic "
+                           "(valve_current, reference, estimate) has this many matched subscriptions (up to "
+                           "READY_WAIT_S); launcher: 1, the recorder, so the plant, which waits for the "
+                           "controller's and the recorder's sample subscriptions, starts only when the bag "
+                           "will miss no command. 0 = at once")
         self.stale_timeout_s = P("stale_timeout_s", 0.05, "no fresh sensor/pressure sample for this long "
                                  "(wall) -> 0 A and ERROR, s", read_only=False, frange=(1e-4, 3600.0))
         # not read-only so that the resolved values can be shown; run-time changes are refused
@@ -362,23 +375,37 @@ class ControllerNode(Node):
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
             self.get_logger().info("use_sim_time ignored: commands carry the stamps of the samples they "
                                    "answer; the node does not subscribe to /clock")
-        jt = MESSAGE_TYPES["sensor"]
         self.pub_cmd, self.pub_ref, self.pub_est = {}, {}, {}
         self.msg_cmd, self.msg_ref, self.msg_est = {}, {}, {}
+        wq = qos.writer_qos(qos.LOOP)  # deep writer history: samples lost on the way can still be repaired
         for a in self.axes:
             self.pub_cmd[a] = self.create_publisher(MESSAGE_TYPES["valve_current"], topics.valve_current(a),
-                                                    qos.LOOP)
-            self.pub_ref[a] = self.create_publisher(MESSAGE_TYPES["reference"], topics.reference(a), qos.LOOP)
-            self.pub_est[a] = self.create_publisher(MESSAGE_TYPES["estimate"], topics.estimate(a), qos.LOOP)
+                                                    wq)
+            self.pub_ref[a] = self.create_publisher(MESSAGE_TYPES["reference"], topics.reference(a), wq)
+            self.pub_est[a] = self.create_publisher(MESSAGE_TYPES["estimate"], topics.estimate(a), wq)
             self.msg_cmd[a] = cv.valve_current_msg(a, 0, 0.0)
             self.msg_ref[a] = cv.reference_msg(a, 0, 0.0, 0.0)
             self.msg_est[a] = cv.estimate_msg(0, [0.0] * 4)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self._subscribed = False
+        self._created_wall = time.monotonic()
+        if self.wait_subs <= 0:
+            self._make_subscriptions()
+
+    def _outputs_matched(self) -> bool:
+        pubs = [*self.pub_cmd.values(), *self.pub_ref.values(), *self.pub_est.values()]
+        return all(p.get_subscription_count() >= self.wait_subs for p in pubs)
+
+    def _make_subscriptions(self) -> None:
+        self._subscribed = True
+        jt = MESSAGE_TYPES["sensor"]
+        rq = copy(qos.LOOP)
+        rq.depth = READER_DEPTH
         for a in self.axes:
-            self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), qos.LOOP)
+            self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), rq)
             self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
-                                     lambda m, a=a: self._on_pressure(a, m), qos.LOOP)
+                                     lambda m, a=a: self._on_pressure(a, m), rq)
         if self.clock_mode == "realtime":  # the plant announces its stamp origin there
             self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
                                      qos.DIAGNOSTICS)
@@ -610,6 +637,13 @@ class ControllerNode(Node):
 
     def _supervise(self) -> None:
         now = time.monotonic()
+        if not self._subscribed:
+            if self._outputs_matched():
+                self._make_subscriptions()
+            elif now - self._created_wall > READY_WAIT_S:
+                self.get_logger().warning(f"outputs not matched by {self.wait_subs} subscriber(s) each "
+                                          f"within {READY_WAIT_S:g} s: subscribing to the samples anyway")
+                self._make_subscriptions()
         if self.clock_mode == "lockstep":
             for ax in self.ax.values():
                 if ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:

@@ -29,3 +29,22 @@ def for_kind(kind: str) -> QoSProfile:
     if kind == "diagnostics":
         return DIAGNOSTICS
     return LOOP
+
+
+WRITER_DEPTH = 5000
+"""History depth of the nodes' publishers of periodic topics (messages)."""
+
+
+def writer_qos(profile: QoSProfile) -> QoSProfile:
+    """``profile`` with a writer history of at least WRITER_DEPTH (depth plays no part in matching).
+
+    A reliable KEEP_LAST writer can only resend a lost sample while it still holds it, and
+    Fast DDS repairs on its heartbeat (period 3 s by default): a reader whose process got no
+    CPU for a moment (the recorder on a loaded machine) loses samples for good when the
+    history holds less than that. 5000 samples is 3.8 s of a lockstep run at 1300 periods/s.
+    Readers keep the contract depth (a slow controller must not work through a backlog)."""
+    return QoSProfile(history=profile.history, depth=max(profile.depth, WRITER_DEPTH),
+                      reliability=profile.reliability, durability=profile.durability,
+                      deadline=profile.deadline, lifespan=profile.lifespan, liveliness=profile.liveliness,
+                      liveliness_lease_duration=profile.liveliness_lease_duration,
+                      avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions)

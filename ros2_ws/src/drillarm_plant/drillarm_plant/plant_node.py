@@ -9,7 +9,8 @@ publishes ``/drillarm/<axis>/sensor``, ``.../pressure``, ``.../ground_truth``; s
 Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeatable):
 
 1. Start: wait until every sensor topic has ``wait_for_subscribers`` matched
-   subscriptions and every valve_current topic ``wait_for_publishers`` matched publishers,
+   subscriptions (every ground_truth topic ``wait_for_truth_subscribers``) and every
+   valve_current topic ``wait_for_publishers`` matched publishers,
    then ``start_delay_s`` more (the other endpoints of the same nodes match meanwhile), so
    no sample and no command is lost to discovery.
 2. At t_k = k period_ns (integer ns, from 0): publish ``/clock`` = t_k, then per axis the
@@ -221,6 +222,9 @@ class PlantNode(Node):
                            irange=(0, 1000))
         self.wait_pubs = P("wait_for_publishers", 1, "... and every valve_current topic this many publishers",
                            irange=(0, 1000))
+        self.wait_truth = P("wait_for_truth_subscribers", 0, "... and every ground_truth topic this many "
+                            "subscriptions (launcher: 1, the recorder, whose sample subscriptions may "
+                            "match before its ground-truth ones)", irange=(0, 1000))
         self.start_delay_s = P("start_delay_s", 0.5, "after the wait conditions hold, wait this much longer "
                                "(wall) so the other endpoints of the same nodes (ground truth, /clock) match "
                                "too, s", frange=(0.0, 3600.0))
@@ -307,7 +311,7 @@ class PlantNode(Node):
     # --- endpoints --------------------------------------------------------------------------
     def _make_endpoints(self) -> None:
         jt = MESSAGE_TYPES["sensor"]
-        loop = qos.LOOP
+        loop = qos.writer_qos(qos.LOOP)  # deep writer history: lost samples can still be repaired
         self.pub_sensor, self.pub_pressure, self.pub_truth = {}, {}, {}
         self.msg_sensor, self.msg_pressure, self.msg_truth = {}, {}, {}
         self.sub_cmd = {}
@@ -323,8 +327,9 @@ class PlantNode(Node):
             self.msg_truth[a] = cv.ground_truth_msg(0, zero_truth)
             vc = topics.valve_current(a)
             self.sub_cmd[a] = self.create_subscription(MESSAGE_TYPES["valve_current"], vc,
-                                                       lambda m, a=a: self._on_command(a, m), loop)
-        self.pub_clock = (self.create_publisher(MESSAGE_TYPES["clock"], topics.CLOCK, qos.CLOCK)
+                                                       lambda m, a=a: self._on_command(a, m), qos.LOOP)
+        self.pub_clock = (self.create_publisher(MESSAGE_TYPES["clock"], topics.CLOCK,
+                                                qos.writer_qos(qos.CLOCK))
                           if self.clock_mode == "lockstep" else None)
         self.msg_clock = cv.clock_msg(0)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
@@ -333,6 +338,8 @@ class PlantNode(Node):
     def _graph_ready(self) -> bool:
         for a in self.axes:
             if self.pub_sensor[a].get_subscription_count() < self.wait_subs:
+                return False
+            if self.pub_truth[a].get_subscription_count() < self.wait_truth:
                 return False
         if self.wait_pubs > 0:
             for a in self.axes:
@@ -358,6 +365,9 @@ class PlantNode(Node):
         truth = p.truth()
         sil = self._silence
         for a in self.axes:
+            silent = sil is not None and a == sil[0] and sil[1] <= p.t_ns < sil[2]
+            if silent:
+                self.stats[a].silenced += 1
             if sensors:
                 m = meas[a]
                 s = self.msg_sensor[a]
@@ -367,9 +377,7 @@ class PlantNode(Node):
                 pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
                 pr.position[0] = m.p1
                 pr.position[1] = m.p2
-                if sil is not None and a == sil[0] and sil[1] <= p.t_ns < sil[2]:
-                    self.stats[a].silenced += 1
-                else:
+                if not silent:
                     self.pub_sensor[a].publish(s)
                 self.pub_pressure[a].publish(pr)
             g = self.msg_truth[a]
