@@ -1,0 +1,232 @@
+"""Helpers of the fault-injection suite (test/test_faults_*.py): the real graph as processes,
+short test scenarios, bag read-back and the figure report.
+
+- :func:`write_scenario`: short scenarios (YAML in the test's tmp folder, loaded by plant and
+  controller exactly like the shipped ones) that move both axes early, so a fault can hit
+  the arm in motion.
+- :class:`Run`: plant_node, controller_node and recorder_node started as ``ros2 run`` would
+  start them (:class:`rosgraph.NodeProcess`, leased ROS_DOMAIN_ID), killed or restarted one
+  by one; the bag is read back with :func:`drillarm_bringup.analysis.load_run`.
+- :func:`record_figure`: every measured figure goes to one JSON file (``$DRILLARM_FAULT_REPORT``,
+  else ``<tmp>/drillarm_fault_report.json``), keyed by fault, and is printed, so the README
+  table "fault | what happens | measured" can be written from a run.
+
+Nothing here asserts a wall-clock time: timeouts are generous, figures are measured.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rosgraph
+import yaml
+
+REPORT_ENV = "DRILLARM_FAULT_REPORT"
+PERIOD_NS = 1_000_000
+U_MAX = 0.020
+"""Valve current limit, A (SPEC 1)."""
+DU_MAX = 0.005
+"""Current change limit per period, A (SPEC 4.2)."""
+
+# Both axes move early: slew 0.40 -> 0.65 rad and pitch 0.040 -> 0.100 m on [0.5, 3.0] s
+# (quintic; peak speeds 0.19 rad/s and 0.045 m/s at 1.75 s, inside what full current gives),
+# with the bolt_pattern loads (drill feed reaction) from 0.2 s.
+FAULT_MOVE = {
+    "name": "fault_move",
+    "description": "fault tests: both axes move on [0.5, 3.0] s, loads from 0.2 s",
+    "duration_s": 4.0,
+    "axes": {
+        "slew": {"initial": 0.40, "moves": [{"t0": 0.5, "t1": 3.0, "to": 0.65}],
+                 "load": [{"kind": "step", "t": 0.2, "amplitude": 1500.0}]},
+        "pitch": {"initial": 0.040, "moves": [{"t0": 0.5, "t1": 3.0, "to": 0.100}],
+                  "load": [{"kind": "step", "t": 0.2, "amplitude": 800.0}]},
+    },
+}
+MID_MOVE_S = 1.75
+"""Time of peak speed in FAULT_MOVE, s."""
+
+
+def write_scenario(folder: Path, base: Mapping[str, Any] = FAULT_MOVE, **changes: Any) -> Path:
+    """``base`` with top-level ``changes`` as ``<folder>/<name>.yaml``; returns the path."""
+    data = {**base, **changes}
+    path = Path(folder) / f"{data['name']}.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+# --- the figure report ------------------------------------------------------------------------
+def report_path() -> Path:
+    p = os.environ.get(REPORT_ENV)
+    return Path(p) if p else Path(tempfile.gettempdir()) / "drillarm_fault_report.json"
+
+
+def _clean(o: Any) -> Any:
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        f = float(o)
+        return f if math.isfinite(f) else repr(f)
+    if isinstance(o, np.integer):
+        return int(o)
+    return o
+
+
+def record_figure(key: str, fault: str, what_happens: str, measured: Mapping[str, Any]) -> None:
+    """Add (or replace) one row of the fault report and print it."""
+    row = {"fault": fault, "what_happens": what_happens, "measured": _clean(dict(measured))}
+    path = report_path()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_suffix(".lock"), "w") as lock:  # several pytest processes may write
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            data = json.loads(path.read_text()) if path.exists() else {}
+        except ValueError:
+            data = {}
+        data[key] = row
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    print(f"\n[fault report] {key}: {fault} | {what_happens} | {json.dumps(row['measured'])} -> {path}")
+
+
+# --- the graph ---------------------------------------------------------------------------------
+class Run:
+    """One graph run on ``domain``: nodes as subprocesses with their logs in ``folder``."""
+
+    def __init__(self, domain: int, folder: Path, scenario: str | Path, mode: str = "lockstep",
+                 controller: str = "pltv_mpc"):
+        self.domain, self.folder = domain, Path(folder)
+        self.scenario, self.mode, self.controller = str(scenario), mode, controller
+        self.out_dir = self.folder / "bags"
+        self.procs: dict[str, rosgraph.NodeProcess] = {}
+        self._n = 0
+
+    def _start(self, key: str, package: str, exe: str, params: dict, remaps: Sequence[str] = (),
+               node_name: str | None = None) -> rosgraph.NodeProcess:
+        self._n += 1
+        extra: list[str] = []
+        for r in remaps:
+            extra += ["-r", r]
+        p = rosgraph.NodeProcess(package, exe, self.domain, params=params, node_name=node_name,
+                                 log_path=self.folder / f"{self._n:02d}_{key}.log", extra_args=extra)
+        self.procs[key] = p
+        return p
+
+    def start_recorder(self, name: str = "bag", key: str = "recorder", **params: Any) -> rosgraph.NodeProcess:
+        from drillarm_plant.scenarios import load_scenario
+
+        axes = list(load_scenario(self.scenario).axes)
+        p = {"out_dir": str(self.out_dir), "name": name, "axes": axes, "scenario": self.scenario,
+             "controller": self.controller, "mode": self.mode, **params}
+        return self._start(key, "drillarm_bringup", "recorder_node", p,
+                           node_name=f"recorder_{key}")
+
+    def start_controller(self, key: str = "controller", remaps: Sequence[str] = (),
+                         **params: Any) -> rosgraph.NodeProcess:
+        p = {"scenario": self.scenario, "controller": self.controller, "clock_mode": self.mode,
+             "wait_for_subscribers": 1, **params}  # the recorder
+        return self._start(key, "drillarm_control", "controller_node", p, remaps)
+
+    def start_plant(self, key: str = "plant", remaps: Sequence[str] = (),
+                    **params: Any) -> rosgraph.NodeProcess:
+        p = {"scenario": self.scenario, "clock_mode": self.mode, "exit_at_end": True,
+             "wait_for_subscribers": 2, "wait_for_truth_subscribers": 1, **params}
+        return self._start(key, "drillarm_plant", "plant_node", p, remaps)
+
+    def wait_started(self, key: str = "plant", timeout_s: float = 180.0) -> float:
+        """Until the plant logs its start; returns time.time() of that moment (approximately)."""
+        p = self.procs[key]
+        assert p.wait_for_output(r"graph ready: \w+ run started", timeout_s), self.logs()
+        return time.time()
+
+    def wait_exit(self, key: str = "plant", timeout_s: float = 300.0) -> int:
+        rc = self.procs[key].wait(timeout_s)
+        assert rc is not None, f"{key} still running after {timeout_s} s\n{self.logs()}"
+        return rc
+
+    def stop_all(self) -> None:
+        for key in ("controller", "plant"):
+            if key in self.procs:
+                self.procs[key].stop()
+        for k, p in self.procs.items():
+            if k not in ("controller", "plant"):
+                p.stop()
+
+    def bag(self, name: str = "bag") -> Path:
+        return self.out_dir / name
+
+    def logs(self, chars: int = 4000) -> str:
+        return "\n".join(f"----- {p.log_path.name} (exit {p.returncode}) -----\n{p.output()[-chars:]}"
+                         for p in self.procs.values())
+
+
+def wait_for_graph(graph: rosgraph.Graph, topics_subs: Sequence[str] = (), topics_pubs: Sequence[str] = (),
+                   alive: Sequence[rosgraph.NodeProcess] = (), timeout_s: float = 180.0) -> None:
+    """Until every topic of ``topics_subs`` has a subscriber and every one of ``topics_pubs`` a publisher."""
+    if topics_subs:
+        assert graph.wait_for_subscribers(topics_subs, 1, timeout_s, alive), f"no subscriber on {topics_subs}"
+    if topics_pubs:
+        assert graph.wait_for_publishers(topics_pubs, 1, timeout_s, alive), f"no publisher on {topics_pubs}"
+
+
+# --- bag read-back ------------------------------------------------------------------------------
+def load(bag: Path):
+    """``analysis.load_run`` of a bag (finished or not)."""
+    from drillarm_bringup.analysis import load_run
+
+    return load_run(bag)
+
+
+def raw_series(bag: Path, topic: str) -> tuple[np.ndarray, np.ndarray, list]:
+    """(stamps ns, receive times ns, decoded messages) of one topic, in file order."""
+    from drillarm_bringup import analysis
+    from drillarm_bringup import bag as baglib
+
+    mcaps = baglib.mcap_files(bag)
+    store = analysis._typestore(mcaps)
+    st, rc, msgs = [], [], []
+    for m in baglib.iter_raw(bag, topics=[topic], log_time_order=False):
+        msg = store.deserialize_cdr(m.data, m.type)
+        msgs.append(msg)
+        st.append(analysis._stamp_ns(msg))
+        rc.append(m.log_time_ns)
+    return np.asarray(st, dtype=np.int64), np.asarray(rc, dtype=np.int64), msgs
+
+
+def diag_values(bag: Path, status_name: str) -> list[tuple[int, str, dict[str, str], int]]:
+    """(level, message, values, receive time ns) of every /diagnostics status ``status_name``."""
+    _, rc, msgs = raw_series(bag, "/diagnostics")
+    out = []
+    for arr, t in zip(msgs, rc, strict=True):
+        for s in arr.status:
+            if s.name == status_name:
+                level = s.level if isinstance(s.level, int) else int.from_bytes(s.level, "little")
+                out.append((int(level), s.message, {kv.key: kv.value for kv in s.values}, int(t)))
+    return out
+
+
+def last_diag(bag: Path, status_name: str) -> dict[str, str]:
+    vals = diag_values(bag, status_name)
+    assert vals, f"no /diagnostics status {status_name!r} in {bag}"
+    return vals[-1][2]
+
+
+def first_at_rest(v: np.ndarray, i0: int, v_eps: float, hold: int = 100) -> int | None:
+    """First index >= i0 from which |v| stays below ``v_eps`` for ``hold`` samples."""
+    small = np.abs(v) < v_eps
+    run = 0
+    for i in range(i0, v.size):
+        run = run + 1 if small[i] else 0
+        if run >= hold:
+            return i - hold + 1
+    return None

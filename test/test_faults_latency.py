@@ -1,0 +1,82 @@
+"""Fault: sensor latency of 2, 5 and 10 ms in realtime mode (plant's ``sensors.delay_periods``).
+
+Four runs of the real graph (launcher ``run_graph``: plant, controller, recorder processes,
+realtime, 1 kHz) on the fault_move scenario: no added delay, 2, 5 and 10 periods. The
+controller's model knows nothing of the delay. Asserted: every run completes with finite
+currents within the limit; without delay the loop settles; with 2 ms it stays stable in the
+sense of no runaway (after the move the error stays below a tenth of the move and does not
+grow towards the end). Whether it settles or keeps a limit cycle is reported (on the 2-core
+test machine, loaded, it keeps a limit cycle of a few mrad on the slew axis while the offline
+simulation with the same delay settles: real-time jitter and the 1-2 periods of transport
+delay add to the sensor delay), as are MEAE, max |e| and the degradation relative to no
+delay; 5 and 10 ms are reported, whatever they do.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rosgraph
+from drillarm_bringup.analysis import load_run, score_run
+from drillarm_bringup.launcher import RunSpec, run_graph
+from faultkit import U_MAX, record_figure, write_scenario
+
+pytestmark = pytest.mark.timeout(900)
+
+DELAYS = (0, 2, 5, 10)
+SETTLED = {"slew": 1e-4, "pitch": 2e-5}
+"""Settled at the end: |e| below this (rad, m) over the last 0.3 s (the move is 0.25 rad / 0.06 m)."""
+BOUNDED = {"slew": 0.025, "pitch": 0.006}
+"""Stable (no runaway): after the move, |e| stays below a tenth of the move (rad, m) and its RMS
+over the last 0.5 s is not above 3x that of the 0.5 s before (a growing oscillation would be; a
+limit cycle is not). Whether it settles or keeps a limit cycle is reported (``settled``)."""
+T_MOVE_END = 3.0
+
+
+def _tail(ax, t0: float, t1: float) -> np.ndarray:
+    e = np.abs(ax.r - ax.y)[(ax.t >= t0) & (ax.t < t1)]
+    return e[np.isfinite(e)]  # samples the controller did not answer have no reference in the bag
+
+
+def _judge(ax, axis: str) -> dict:
+    end = float(ax.t[-1])
+    after = _tail(ax, T_MOVE_END + 0.2, end + 1e-9)
+    last, before = _tail(ax, end - 0.5, end + 1e-9), _tail(ax, end - 1.0, end - 0.5)
+    rms_last, rms_before = float(np.sqrt(np.mean(last**2))), float(np.sqrt(np.mean(before**2)))
+    bounded = np.max(after) < BOUNDED[axis]
+    not_growing = rms_last <= 3.0 * rms_before + SETTLED[axis]
+    return {"settled": bool(np.max(last[-300:]) < SETTLED[axis]), "stable": bool(bounded and not_growing),
+            "max_abs_error_after_move": float(np.max(after)), "rms_error_last_0.5s": rms_last,
+            "u_std_last_0.5s_mA": float(np.std(ax.u_applied[ax.t >= end - 0.5]) * 1e3)}
+
+
+def test_sensor_latency_realtime(tmp_path, monkeypatch):
+    scn = write_scenario(tmp_path, duration_s=4.5)
+    res: dict[int, dict] = {}
+    with rosgraph.lease_domain() as lease:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        for d in DELAYS:
+            spec = RunSpec(scenario=str(scn), mode="realtime", out_dir=tmp_path / f"delay_{d}",
+                           progress=False, plant_params={"sensors.delay_periods": d})
+            bag = run_graph(spec)
+            run = load_run(bag)
+            s = score_run(run)
+            out = {}
+            for a, ax in run.axes.items():
+                assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
+                m = s["axes"][a]
+                out[a] = {"MEAE": m["MEAE"], "max_abs_error": m["max_abs_error"], **_judge(ax, a)}
+            lat = s["latency"].get("slew", {})
+            out["command_latency_median_ms"] = lat.get("command_latency_median_s", float("nan")) * 1e3
+            res[d] = out
+    for a in ("slew", "pitch"):
+        assert res[0][a]["stable"] and res[0][a]["settled"], (a, res[0])
+        assert res[2][a]["stable"], f"{a}: unstable with 2 ms sensor delay: {res[2][a]}"
+    figs = {f"{d}ms": r for d, r in res.items()}
+    for d in DELAYS[1:]:
+        for a in ("slew", "pitch"):
+            figs[f"{d}ms"][a]["MEAE_vs_no_delay"] = res[d][a]["MEAE"] / res[0][a]["MEAE"]
+    record_figure("sensor_latency", "sensor delay 2 / 5 / 10 ms (realtime, plant sensors.delay_periods)",
+                  "controller model unaware of the delay; tracking degrades with the delay; 2 ms stays "
+                  "stable",
+                  figs)

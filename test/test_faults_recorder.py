@@ -1,0 +1,84 @@
+"""Fault: recorder_node killed (SIGKILL) while the real graph runs (realtime), then restarted.
+
+Asserted: the plant and controller run on and the plant ends normally (a dead subscriber
+does not hold up its exit); the killed recorder's bag (no summary, no metadata.yaml) reads
+back, with the bag analysis and the independent mcap stream reader, as a gap-free prefix up
+to its last complete chunk; a recorder restarted with the same bag name refuses (exit 2) and
+leaves the bag byte for byte as it was; restarted with the default name it starts a new bag
+(a second one gets its own name too), records the rest of the run and finalises it.
+Figures: seconds of data read back, the tail lost to the kill.
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+
+import numpy as np
+import pytest
+from drillarm_bringup import bag as baglib
+from faultkit import Run, load, record_figure, write_scenario
+
+pytestmark = pytest.mark.timeout(600)
+
+FLUSH_S = 1.0  # recorder default flush_period_s
+
+
+def _digest(folder) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_recorder_killed_and_restarted(tmp_path, ros_domain):
+    scn = write_scenario(tmp_path, duration_s=8.0)
+    run = Run(ros_domain, tmp_path, scn, mode="realtime")
+    try:
+        rec = run.start_recorder(name="bag")
+        run.start_controller()
+        run.start_plant()
+        run.wait_started()
+        time.sleep(2.0)
+        kill_ns = time.time_ns()
+        rec.kill()
+        killed = run.bag("bag")
+        before = _digest(killed)
+        same = run.start_recorder(name="bag", key="rec_same")
+        assert same.wait(120) == 2, run.logs()
+        assert "exists already" in same.output() and "refusing to overwrite" in same.output()
+        assert _digest(killed) == before, "the killed bag was touched"
+        r1 = run.start_recorder(name="", key="rec_auto1")
+        r2 = run.start_recorder(name="", key="rec_auto2")
+        for r in (r1, r2):
+            assert r.wait_for_output("recording 14 topics", 120), run.logs()
+        assert run.wait_exit("plant", 300) == 0, run.logs()  # a dead subscriber does not hold it up
+        for r in (r1, r2):
+            assert r.stop() == 0, run.logs()
+    finally:
+        run.stop_all()
+    # --- the killed bag: a readable, gap-free prefix --------------------------------------------
+    assert _digest(killed) == before
+    mcap = killed / "bag_0.mcap"
+    assert not (killed / "metadata.yaml").exists() and not baglib.is_finished(mcap)
+    data = load(killed)
+    assert not data.finished
+    figs = {}
+    for a, ax in data.axes.items():
+        steps = np.diff(ax.stamp_ns)
+        assert ax.t.size > 500 and np.all(steps == 1_000_000), f"{a}: read-back not a gap-free prefix"
+        figs[a] = {"seconds_read_back": float(ax.t[-1]),
+                   "tail_lost_s": round((kill_ns - int(ax.stamp_ns[-1])) * 1e-9, 3)}
+    raw = sum(1 for _ in baglib.iter_raw_unfinished(mcap))
+    assert raw == sum(data.message_counts.values())
+    # --- the restarted recorders: new bags, finalised, with the rest of the run ------------------
+    new = sorted(p for p in run.out_dir.iterdir() if p.name != "bag")
+    assert len(new) == 2 and len({p.name for p in new}) == 2, new
+    for b in new:
+        assert (b / "metadata.yaml").is_file() and baglib.is_finished(baglib.mcap_files(b)[0])
+        nd = load(b)
+        gt = nd.axes["slew"].stamp_ns
+        assert gt.size > 1000 and gt[0] > kill_ns, "a restarted recorder holds no data after the kill"
+        figs.setdefault("restarted_bags", []).append({"bag": b.name,
+                                                      "seconds": round(float(nd.axes["slew"].t[-1]), 3)})
+    record_figure("recorder_killed", "recorder_node SIGKILL mid-run (realtime)",
+                  "plant and controller run on; the killed bag reads back (no summary) as a gap-free "
+                  "prefix up to its last complete chunk; restart with the same name refuses (exit 2, bag "
+                  "untouched), with the default name starts a new bag",
+                  {**figs, "flush_period_s": FLUSH_S, "messages_read_back": raw})
