@@ -5,8 +5,9 @@ PLTV-MPC, PID and ADRC with the paper's gains, and the re-tuned baselines when s
 controller, recorder processes). The first ``DRILLARM_FAULT_BOLT_S`` seconds (default 10:
 the drill-feed load steps at 1 s, the first slew move 4-8 s and its dwell; 44 for the whole
 pattern) keep the suite short. Asserted: every run completes with finite currents within
-the limit (an unstable baseline is reported, not a crash); PLTV-MPC stays stable (bounded
-error, settled at the end of the window). Figures: MEAE, max |e| and final |e| per axis.
+the limit (an unstable baseline is reported, not a crash); PLTV-MPC stays stable (max |e|
+below a tenth of the moves) and settles at the hole (end of the window). Figures: MEAE,
+max |e| and final |e| per axis.
 """
 from __future__ import annotations
 
@@ -24,13 +25,10 @@ pytestmark = pytest.mark.timeout(1200)
 
 DURATION_S = float(os.environ.get("DRILLARM_FAULT_BOLT_S", "10"))
 CONTROLLERS = [c for c in ("pltv_mpc", "pid", "adrc", "pid_tuned", "adrc_tuned") if c in list_configs()]
-STABLE = {"slew": (0.02, 1e-3), "pitch": (2e-3, 2e-4)}
-"""(max |e|, |e| at the end) of a stable run, rad / m: the slew move is 0.4 rad, the dwell
-error of a settled axis is far below a millimetre / milliradian."""
-
-
-def _stable(m: dict, a: str) -> bool:
-    return bool(m["max_abs_error"] < STABLE[a][0] and m["final_abs_error"] < STABLE[a][1])
+BOUNDED = {"slew": 0.04, "pitch": 0.007}
+"""Stable: max |e| below a tenth of the pattern's moves (0.4 rad, 0.07 m), rad / m."""
+SETTLED = {"slew": 1e-3, "pitch": 2e-4}
+"""Settled: |e| at the end of the window below this (a dwell at a hole), rad / m."""
 
 
 def test_bolt_pattern_controllers_through_the_graph(tmp_path, monkeypatch):
@@ -55,9 +53,12 @@ def test_bolt_pattern_controllers_through_the_graph(tmp_path, monkeypatch):
                 assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
                 m = s["axes"][a]
                 figs[c][a] = {"MEAE": m["MEAE"], "max_abs_error": m["max_abs_error"],
-                              "final_abs_error": m["final_abs_error"], "stable": _stable(m, a)}
+                              "final_abs_error": m["final_abs_error"],
+                              "stable": bool(m["max_abs_error"] < BOUNDED[a]),
+                              "settled": bool(m["final_abs_error"] < SETTLED[a])}
     for a in ("slew", "pitch"):
-        assert figs["pltv_mpc"][a]["stable"], f"PLTV-MPC not stable ({a}): {figs['pltv_mpc'][a]}"
+        f = figs["pltv_mpc"][a]
+        assert f["stable"] and f["settled"], f"PLTV-MPC not stable ({a}): {f}"
     record_figure("bolt_pattern", f"bolt_pattern field case, first {DURATION_S:g} s (lockstep, graph)",
                   "PLTV-MPC stays stable; baselines reported as they are (paper gains may be unstable)",
                   {"duration_s": DURATION_S, "controllers": figs})

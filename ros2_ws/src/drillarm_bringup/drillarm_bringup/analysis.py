@@ -375,7 +375,33 @@ def score_run(run: RunData) -> dict[str, Any]:
             left_out[a] = "not in the bag"
     return {"scenario": run.scenario, "controller": run.controller, "mode": run.mode, "axes": axes,
             "bag": run.bag.name, "details": details, "left_out": left_out,
-            "latency": run.latency, "diagnostics": run.diagnostics, "finished": run.finished}
+            "latency": run.latency, "timing": timing_summary(run), "diagnostics": run.diagnostics,
+            "finished": run.finished}
+
+
+def timing_summary(run: RunData) -> dict[str, Any]:
+    """The real-time figures of a run from the nodes' final diagnostics: per axis the controller's
+    deadline misses (samples not answered within a period), skipped samples and answered
+    steps; the plant's publication lateness (p50/p99/max, s), tick interval p99, late and
+    skipped samples, overruns; the recorder's loss gaps. Empty for a bag without them."""
+    d = run.diagnostics
+
+    def last(name: str, key: str) -> float | None:
+        v = d.get(name, {}).get(key)
+        return None if v is None else v["last"]
+
+    out: dict[str, Any] = {}
+    for a in run.axes:
+        c = f"controller_node/{a}"
+        if c in d:
+            out[a] = {k: last(c, k) for k in ("deadline_misses", "skipped_samples", "steps")}
+    if "plant_node" in d:
+        out["plant"] = {k: last("plant_node", k) for k in (
+            "publish_lateness_p50_s", "publish_lateness_p99_s", "publish_lateness_max_s",
+            "tick_interval_p99_s", "late_samples", "skipped_samples", "overruns", "periods")}
+    if "recorder" in d:
+        out["recorder_loss_gaps"] = last("recorder", "loss_gaps")
+    return out
 
 
 def _f(v: float) -> str:
@@ -423,6 +449,18 @@ def report_markdown(scores: Sequence[dict[str, Any]], plots: dict[str, list[str]
                          f"u limit violations {d['u_violations']}, du limit violations {d['du_violations']}"
                          + (f"; missing samples: {miss}" if miss else "")
                          + ("; aligned as-of" if "asof" in d["alignment"].values() else ""))
+        tm = s.get("timing", {})
+        pl = tm.get("plant") or {}
+        if s["mode"] == "realtime" and pl.get("publish_lateness_p99_s") is not None:
+            per_axis = "; ".join(f"{a} {v['deadline_misses']:.0f} deadline misses of {pl['periods']:.0f} "
+                                 f"samples ({v['skipped_samples']:.0f} skipped)" for a, v in tm.items()
+                                 if a in s["details"] and v.get("deadline_misses") is not None)
+            ms = {k: pl[k] * 1e3 for k in ("publish_lateness_p50_s", "publish_lateness_p99_s",
+                                           "publish_lateness_max_s", "tick_interval_p99_s")}
+            lines.append(f"- real-time timing: {per_axis}; plant publication lateness p50 "
+                         f"{ms['publish_lateness_p50_s']:.3f} ms, p99 {ms['publish_lateness_p99_s']:.3f} ms, "
+                         f"max {ms['publish_lateness_max_s']:.3f} ms, tick interval p99 "
+                         f"{ms['tick_interval_p99_s']:.3f} ms, overruns {pl['overruns']:.0f}")
         for a, lat in s["latency"].items():
             txt = (f"- {a} turnaround (command receipt - sensor receipt at the recorder): median "
                    f"{lat['turnaround_median_s'] * 1e3:.3f} ms, p99 {lat['turnaround_p99_s'] * 1e3:.3f} ms")
