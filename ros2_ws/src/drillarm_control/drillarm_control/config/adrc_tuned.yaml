@@ -4,18 +4,16 @@
 # pitch: best J = 0.0105912 (itae objective on step_pitch, normalised by adrc); values k1=666299, k2=4.16713, k3=1.76456, b0=25.6907, w=82.0724, r0=868.781
 # Search space: k1 1..1e+07 log, k2 0.1..100000 log, k3 0.01..1000 log, b0 1..100000 log, w 5..300 log, r0 0.1..1000 log
 # Gains: output in gain_unit A (1e-3: mA), b0 per gain_unit (SPEC 4.4); rest SI. ROS 2 parameter-file layout.
+# inherits: adrc; only the tuned values are written, the rest comes from the base.
 /**:
   ros__parameters:
     config_name: adrc_tuned
+    inherits: adrc
     kind: adrc
     description: PSO-tuned adrc (slew, pitch), seed 0, swarm 40 x 40
     slew:
-      adrc: {k1: 508646.0264, k2: 0.630660458112, k3: 2.23568878257, b0: 94.8540356765, w: 76.8604411209, r0: 1000.0, h0_periods: 10.0,
-        gain_unit: 0.001}
-      deadzone: {mode: hard, width: 0.0001}
-      monitor: {max_error: 0.0}
+      adrc: {k1: 508646.0264, k2: 0.630660458112, k3: 2.23568878257, b0: 94.8540356765,
+        w: 76.8604411209, r0: 1000.0}
     pitch:
-      adrc: {k1: 666298.505786, k2: 4.16713404947, k3: 1.76455885504, b0: 25.690738434, w: 82.0724296006, r0: 868.780824855,
-        h0_periods: 10.0, gain_unit: 0.001}
-      deadzone: {mode: hard, width: 0.0001}
-      monitor: {max_error: 0.0}
+      adrc: {k1: 666298.505786, k2: 4.16713404947, k3: 1.76455885504, b0: 25.690738434,
+        w: 82.0724296006, r0: 868.780824855}

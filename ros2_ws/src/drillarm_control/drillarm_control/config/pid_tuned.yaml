@@ -3,16 +3,14 @@
 # slew: best J = 0.0511815 (itae objective on step_slew, normalised by pid); values Kp=5967.37, Ki=39.2797, Kd=0.488856
 # pitch: best J = 0.0134853 (itae objective on step_pitch, normalised by pid); values Kp=20693.3, Ki=1.2817, Kd=0.00817634
 # Weights act on y in rad or m and u in mA (SPEC 4.2); other values SI. ROS 2 parameter-file layout.
+# inherits: pid; only the tuned values are written, the rest comes from the base.
 /**:
   ros__parameters:
     config_name: pid_tuned
+    inherits: pid
     kind: pid
     description: PSO-tuned pid (slew, pitch), seed 0, swarm 40 x 40
     slew:
-      pid: {Kp: 5967.36921908, Ki: 39.2797004638, Kd: 0.488855612091, gain_unit: 0.001, tau_d: 0.005}
-      deadzone: {mode: hard, width: 0.0001}
-      monitor: {max_error: 0.0}
+      pid: {Kp: 5967.36921908, Ki: 39.2797004638, Kd: 0.488855612091}
     pitch:
-      pid: {Kp: 20693.2906006, Ki: 1.28170018151, Kd: 0.00817634297406, gain_unit: 0.001, tau_d: 0.005}
-      deadzone: {mode: hard, width: 0.0001}
-      monitor: {max_error: 0.0}
+      pid: {Kp: 20693.2906006, Ki: 1.28170018151, Kd: 0.00817634297406}
