@@ -230,3 +230,30 @@ def first_at_rest(v: np.ndarray, i0: int, v_eps: float, hold: int = 100) -> int 
         if run >= hold:
             return i - hold + 1
     return None
+
+
+# --- the README table ------------------------------------------------------------------------------
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.3g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {_fmt(x)}" for k, x in v.items())
+    if isinstance(v, list):
+        return "; ".join(_fmt(x) for x in v)
+    return str(v)
+
+
+def table(path: Path | None = None) -> str:
+    """The report as the markdown table "fault | what happens | measured"."""
+    data = json.loads(Path(path or report_path()).read_text())
+    rows = ["| fault | what happens | measured |", "|---|---|---|"]
+    for key in sorted(data):
+        r = data[key]
+        rows.append(f"| {r['fault']} | {r['what_happens']} | {_fmt(r['measured'])} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":  # python test/faultkit.py [report.json]: print the table
+    import sys
+
+    print(table(Path(sys.argv[1]) if len(sys.argv) > 1 else None))

@@ -36,9 +36,9 @@ NAN, INF = math.nan, math.inf
 SENSOR_BAD = {"slew": {100: NAN, 110: INF, 120: -INF, 130: 5.0, 140: -1.0, 600: NAN},
               "pitch": {150: NAN, 160: INF, 170: -INF, 180: 0.5, 190: -0.05, 650: 1e30}}
 PRESSURE_BAD = {"slew": {200: (NAN, None), 210: (None, INF), 220: (-INF, None), 230: (1e9, None),
-                         240: (None, -5e6), 700: (None, NAN)},
+                         240: (None, -2e7), 700: (None, NAN)},
                 "pitch": {250: (INF, None), 260: (None, NAN), 270: (None, -INF), 280: (2e8, None),
-                          290: (None, -3e6), 750: (1e20, None)}}
+                          290: (None, -1.5e7), 750: (1e20, None)}}
 COMMAND_BAD = {"slew": {400: NAN, 410: INF, 420: -INF, 430: 1.0, 440: -0.5, 800: 1e300},
                "pitch": {450: NAN, 460: -INF, 470: INF, 480: -1.0, 490: 0.05, 850: -1e300}}
 CLOCK_BAD = {300: -5, 310: 2**31 - 1, 320: 0}  # /clock sec values injected after sample k (slew)

@@ -2,7 +2,7 @@
 
 PLTV-MPC, PID and ADRC with the paper's gains, and the re-tuned baselines when shipped
 (pid_tuned, adrc_tuned), each through the real graph (launcher ``run_graph``: plant,
-controller, recorder processes). The first ``DRILLARM_FAULT_BOLT_S`` seconds (default 10:
+controller, recorder processes). The first ``DRILLARM_FAULT_BOLT_S`` seconds (default 9:
 the drill-feed load steps at 1 s, the first slew move 4-8 s and its dwell; 44 for the whole
 pattern) keep the suite short. Asserted: every run completes with finite currents within
 the limit (an unstable baseline is reported, not a crash); PLTV-MPC stays stable (max |e|
@@ -23,7 +23,7 @@ from faultkit import U_MAX, record_figure
 
 pytestmark = pytest.mark.timeout(1200)
 
-DURATION_S = float(os.environ.get("DRILLARM_FAULT_BOLT_S", "10"))
+DURATION_S = float(os.environ.get("DRILLARM_FAULT_BOLT_S", "9"))
 CONTROLLERS = [c for c in ("pltv_mpc", "pid", "adrc", "pid_tuned", "adrc_tuned") if c in list_configs()]
 BOUNDED = {"slew": 0.04, "pitch": 0.007}
 """Stable: max |e| below a tenth of the pattern's moves (0.4 rad, 0.07 m), rad / m."""

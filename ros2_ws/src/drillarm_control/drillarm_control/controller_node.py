@@ -107,8 +107,10 @@ READY_WAIT_S = 30.0
 """With wait_for_subscribers > 0: subscribe to the samples after at most this long anyway, s."""
 POSITION_MARGIN = 0.1
 """A measured position more than this fraction of the axis range outside the range is rejected."""
-PRESSURE_RANGE_PA = (-1.0e6, 50.0e6)
-"""Plausible chamber-pressure readings, Pa (twice the 25 MPa transducer range of SPEC 2.6)."""
+PRESSURE_RANGE_PA = (-10.0e6, 50.0e6)
+"""Plausible chamber-pressure readings, Pa: up to twice the 25 MPa transducer range of SPEC 2.6;
+below 0 because the plant model has no cavitation (a locked actuator pulled by its load reads
+about -1 MPa in a chamber, seen in the fault tests), so only far below is a broken line."""
 ORIGIN_WAIT_S = 0.5
 """Real time: wait this long (wall) for the plant's stamp_origin_ns before using the first sample's stamp."""
 ALIGN_MARGIN = 0.25

@@ -39,12 +39,20 @@ diagnostics, which go out once before the first sample), so t_k = stamp - t0_wal
 When a tick comes late (the process got no CPU), the plant catches up at once: every missed
 period is integrated and its ground truth published (the bag keeps the whole true
 trajectory), but only the newest sensor/pressure sample goes out (older ones are stale; a
-controller would only act on the newest), counted as ``skipped_samples``. Only a lag beyond
+controller would only act on the newest), counted as ``skipped_samples``; each earlier period
+of such a burst is integrated with the command that was the latest when it was due to end
+(replayed from the commands' arrival times), so a stall of the plant process does not merge
+the controller's steps into one jump at the valve. Only a lag beyond
 ``MAX_LAG_S`` is given up: those periods are not simulated (``overruns``) and t0_wall moves
 on by as much, so stamps stay on the wall clock (a stamp gap in the bag; the new origin is
 announced). Timing in diagnostics: ``publish_lateness_*`` (sample publication after its due
 time: p50/p99/max/mean, s), ``late_samples`` (later than one period), ``tick_interval_*``.
 The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
+After a centring (controller lost, watchdog) the valve current may rise by at most
+``REENGAGE_DU_A`` (5 mA, the controller's du_max) per period for ``REENGAGE_PERIODS`` after
+the first new command (soft start; lowering it is never limited; ``reengage_ramped_periods``
+counts the limited periods), also in lockstep after a resume: a controller that comes back
+cannot jump the valve.
 
 Fault injection (off by default, for the fault tests; a WARN line at start when on):
 ``fault.sensor_silence.axis`` (``''`` = off), ``fault.sensor_silence.start_s`` and
@@ -71,6 +79,7 @@ import math
 import signal
 import sys
 import time
+from collections import deque
 from dataclasses import fields, replace
 
 import rclpy
@@ -104,6 +113,11 @@ SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
 MAX_LAG_S = 0.25
 """Real time / free run: a tick later than this (wall, s) gives the lag up instead of catching up."""
+REENGAGE_DU_A = 0.005
+"""After a controller loss or a watchdog trip the valve current rises by at most this much per
+period, A (the controller's du_max, SPEC 4.2), for REENGAGE_PERIODS after the first new command."""
+REENGAGE_PERIODS = 100
+"""Length of the re-engagement soft start, periods (the controller's first answers come late)."""
 ACK_WAIT_S = 5.0
 """At the end with exit_at_end: total wall time to wait for subscribers' acknowledgements, s."""
 
@@ -156,6 +170,12 @@ class PlantNode(Node):
         self._current = dict.fromkeys(self.axes, 0.0)       # held valid current per axis, A
         self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
         self._last_cmd_wall = dict.fromkeys(self.axes, -math.inf)
+        # real time / free run: (monotonic arrival, current) of the valid commands of the last MAX_LAG_S
+        self._cmd_hist: dict[str, deque] = {a: deque() for a in self.axes}
+        self._ramping: set[str] = set()   # axes re-engaging after a centring (REENGAGE_DU_A per period)
+        self._fresh: set[str] = set()     # axes with a valid command since their last centring
+        self._ramp_end: dict[str, int] = {}   # axis -> period index where its soft start ends
+        self.ramped = dict.fromkeys(self.axes, 0)
         self.mode = "waiting"
         self.t_pub = -1                  # stamp (sim ns) of the last published sample
         self._sample_wall = 0.0          # monotonic time the last sample went out
@@ -393,6 +413,8 @@ class PlantNode(Node):
 
     def _step(self, currents: dict[str, float]) -> bool:
         """One period; True when the run has reached its end."""
+        if self._ramping:
+            currents = self._ramped(currents)
         self.plant.step(currents)
         k = self.plant.k
         if k % DIAG_EVERY_PERIODS == 0 and self.mode != "realtime":
@@ -424,7 +446,10 @@ class PlantNode(Node):
                 st.clamped += 1
                 u = self.u_max if u > 0 else -self.u_max
             self._current[axis] = u
-            self._last_cmd_wall[axis] = time.monotonic()
+            self._fresh.add(axis)
+            self._last_cmd_wall[axis] = now = time.monotonic()
+            if self.mode in ("realtime", "free_run"):
+                self._cmd_hist[axis].append((now, u))
         if self.mode in ("lockstep", "free_run") and ns == t_expect:
             self._answered[axis] = True
             if all(self._answered.values()):
@@ -477,6 +502,10 @@ class PlantNode(Node):
         for a in self.axes:
             self._current[a] = 0.0
             self._last_cmd_wall[a] = -math.inf
+            self._cmd_hist[a].clear()
+        self._ramping.update(self.axes)
+        self._fresh.clear()
+        self._ramp_end.clear()
         self.waiting_s += time.monotonic() - self._sample_wall
         self.mode = "free_run"
         self._start_wall_timer()
@@ -517,6 +546,9 @@ class PlantNode(Node):
                 if not st.tripped:
                     st.tripped = True
                     st.trips += 1
+                    self._ramping.add(a)
+                    self._fresh.discard(a)
+                    self._ramp_end.pop(a, None)
                     if rt:
                         self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
                                                   "watchdog centres the valve (0 A)")
@@ -526,18 +558,65 @@ class PlantNode(Node):
                 self.get_logger().info(f"{a}: commands again, watchdog released")
             currents[a] = self._current[a]
         # catch up: every period is integrated and its ground truth published; only the newest
-        # sensor/pressure sample goes out (the older ones are stale)
+        # sensor/pressure sample goes out (the older ones are stale). Each earlier period of the
+        # burst gets the command that was the latest when that period ended (replayed from the
+        # arrival times), so a stall of this process does not merge the controller's steps.
         for i in range(steps):
-            if self._step(currents):
+            last = i == steps - 1
+            if self._step(currents if last else self._replayed(now)):
                 self._finish()
                 return
-            last = i == steps - 1
             self._publish_sample(sensors=last)
             if not last:
                 self.skipped += 1
+        cutoff = now - MAX_LAG_S
+        for h in self._cmd_hist.values():
+            while len(h) >= 2 and h[1][0] <= cutoff:
+                h.popleft()
         if rt:
             due = self._rt_origin_wall + (self.plant.k - self._rt_origin_k) * period
             self.lateness.add(time.monotonic() - due)
+
+    def _ramped(self, currents: dict[str, float]) -> dict[str, float]:
+        """Soft start after a centring: the applied current may rise (or change sign) by at most
+        REENGAGE_DU_A per period, for REENGAGE_PERIODS after the first new command; moving
+        towards 0 A is never limited. A restarted or returning controller cannot jump the valve,
+        even when its first answers come late and the plant applies only the latest."""
+        out = dict(currents)
+        k = self.plant.k
+        for a in list(self._ramping):
+            if a in self._fresh:
+                end = self._ramp_end.setdefault(a, k + REENGAGE_PERIODS)
+                if k >= end:
+                    self._ramping.discard(a)
+                    del self._ramp_end[a]
+                    continue
+            prev = float(self.plant.applied_current[a])
+            c = currents[a]
+            if c == 0.0 or (c * prev >= 0.0 and abs(c) <= abs(prev)):
+                continue  # de-energising: at once
+            u = min(max(c, prev - REENGAGE_DU_A), prev + REENGAGE_DU_A)
+            if u != c:
+                self.ramped[a] += 1
+            out[a] = u
+        return out
+
+    def _replayed(self, now: float) -> dict[str, float]:
+        """Currents over the catch-up period that starts at the plant's k: per axis the latest
+        command that had arrived when the period was due to end (0 A if that command was older
+        than the watchdog timeout)."""
+        t_end = self._rt_origin_wall + (self.plant.k + 1 - self._rt_origin_k) * self.plant.period_s
+        t_end = min(t_end, now)
+        out = {}
+        for a in self.axes:
+            h = self._cmd_hist[a]
+            u, t = (self._current[a], self._last_cmd_wall[a]) if not h else (0.0, -math.inf)
+            for ti, ui in h:  # oldest first
+                if ti > t_end:
+                    break
+                t, u = ti, ui
+            out[a] = u if t_end - t <= self.watchdog_timeout_s else 0.0
+        return out
 
     def _supervise(self) -> None:
         if self.mode == "waiting":
@@ -601,7 +680,8 @@ class PlantNode(Node):
                 f"plant_node/{a}", f"drillarm/{a}", level, msg,
                 {"commands": st.commands, "rejected_nonfinite": st.rejected, "clamped": st.clamped,
                  "late_commands": st.late, "watchdog_trips": st.trips, "watchdog_active": st.tripped,
-                 "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced}))
+                 "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced,
+                 "reengage_ramped_periods": self.ramped[a]}))
             if level != "OK":
                 worst = "WARN"
         if self.mode == "free_run":
