@@ -100,11 +100,17 @@ def record_figure(key: str, fault: str, what_happens: str, measured: Mapping[str
 
 
 # --- the graph ---------------------------------------------------------------------------------
+# The fault runs use the paper's optimum set: the PSO-tuned pltv_mpc (slew Np 20, Nc 15) needs
+# up to ~0.6 ms per QP step here (p99), too slow for a 1 kHz realtime loop in Python on this
+# 2-core machine (command latency grew to ~0.6 s and the slew axis did not settle). Open issue.
+FAULT_CONTROLLER = "pltv_mpc_paper"
+
+
 class Run:
     """One graph run on ``domain``: nodes as subprocesses with their logs in ``folder``."""
 
     def __init__(self, domain: int, folder: Path, scenario: str | Path, mode: str = "lockstep",
-                 controller: str = "pltv_mpc"):
+                 controller: str = FAULT_CONTROLLER):
         self.domain, self.folder = domain, Path(folder)
         self.scenario, self.mode, self.controller = str(scenario), mode, controller
         self.out_dir = self.folder / "bags"
