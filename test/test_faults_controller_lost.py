@@ -26,7 +26,15 @@ import psutil
 import pytest
 import rosgraph
 from drillarm_bringup import bag as baglib
-from faultkit import MID_MOVE_S, first_at_rest, load, raw_series, record_figure, write_scenario
+from faultkit import (
+    FAULT_CONTROLLER,
+    MID_MOVE_S,
+    first_at_rest,
+    load,
+    raw_series,
+    record_figure,
+    write_scenario,
+)
 from rosbags.rosbag2 import Reader as RosbagsReader
 
 pytestmark = pytest.mark.timeout(600)
@@ -109,12 +117,13 @@ def test_realtime_controller_killed_launcher(tmp_path):
         log = open(tmp_path / "launcher.log", "w")  # noqa: SIM115 - closed below
         t_launch = time.monotonic()
         proc = subprocess.Popen([sys.executable, "-m", "drillarm_bringup.launcher", "--scenario", str(scn),
-                                 "--mode", "realtime", "--out", str(out), "--no-analysis", "--no-progress"],
+                                 "--mode", "realtime", "--controller", FAULT_CONTROLLER, "--out", str(out),
+                                 "--no-analysis", "--no-progress"],
                                 env=env, stdout=log, stderr=subprocess.STDOUT)
         try:
             ctrl = _controller_child(proc.pid)
             nodes = _node_children(proc.pid)
-            plant_log = out / "logs" / "fault_move_pltv_mpc_realtime" / "plant_node.log"
+            plant_log = out / "logs" / f"fault_move_{FAULT_CONTROLLER}_realtime" / "plant_node.log"
             deadline = time.monotonic() + 180
             while "graph ready" not in (plant_log.read_text() if plant_log.exists() else ""):
                 assert time.monotonic() < deadline and proc.poll() is None, "the plant never started"
@@ -134,7 +143,7 @@ def test_realtime_controller_killed_launcher(tmp_path):
     assert "controller_node exited with code -9 before the scenario ended" in text, text
     # plant and recorder ran on for the grace period (2 s), then were stopped: no node is left
     assert len(nodes) == 3 and not [p for p in nodes if _running(p)], nodes
-    bag = out / "fault_move_pltv_mpc_realtime"
+    bag = out / f"fault_move_{FAULT_CONTROLLER}_realtime"
     _check_bag_finalised(bag)
     run = load(bag)
     gt_after_kill = {a: float(ax.t[-1] - ax.t[np.searchsorted(ax.stamp_ns, kill_ns)])
@@ -158,7 +167,8 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
 
     scn = write_scenario(tmp_path, duration_s=6.0)
     out = tmp_path / "runs"
-    spec = RunSpec(scenario=str(scn), mode="lockstep", out_dir=out, progress=False)
+    spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="lockstep", out_dir=out,
+                   progress=False)
     plant_log = out / "logs" / spec.bag_name / "plant_node.log"
     killed: dict[str, float] = {}
 

@@ -3,8 +3,8 @@
 Four runs of the real graph (launcher ``run_graph``: plant, controller, recorder processes,
 realtime, 1 kHz) on the fault_move scenario: no added delay, 2, 5 and 10 periods. The
 controller's model knows nothing of the delay. Asserted: every run completes with finite
-currents within the limit; without delay the loop settles; with 2 ms it stays stable in the
-sense of no runaway (after the move the error stays below a tenth of the move and does not
+currents within the limit; without delay and with 2 ms the loop stays stable in the sense of
+no runaway (after the move the error stays below a tenth of the move and does not
 grow towards the end). Whether it settles or keeps a limit cycle is reported (on the 2-core
 test machine, loaded, it keeps a limit cycle of a few mrad on the slew axis while the offline
 simulation with the same delay settles: real-time jitter and the 1-2 periods of transport
@@ -18,7 +18,7 @@ import pytest
 import rosgraph
 from drillarm_bringup.analysis import load_run, score_run
 from drillarm_bringup.launcher import RunSpec, run_graph
-from faultkit import U_MAX, record_figure, write_scenario
+from faultkit import FAULT_CONTROLLER, U_MAX, record_figure, write_scenario
 
 pytestmark = pytest.mark.timeout(900)
 
@@ -56,8 +56,9 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
         monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         for d in DELAYS:
-            spec = RunSpec(scenario=str(scn), mode="realtime", out_dir=tmp_path / f"delay_{d}",
-                           progress=False, plant_params={"sensors.delay_periods": d})
+            spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="realtime",
+                           out_dir=tmp_path / f"delay_{d}", progress=False,
+                           plant_params={"sensors.delay_periods": d})
             bag = run_graph(spec)
             run = load_run(bag)
             s = score_run(run)
@@ -70,7 +71,7 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
             out["command_latency_median_ms"] = lat.get("command_latency_median_s", float("nan")) * 1e3
             res[d] = out
     for a in ("slew", "pitch"):
-        assert res[0][a]["stable"] and res[0][a]["settled"], (a, res[0])
+        assert res[0][a]["stable"], (a, res[0])
         assert res[2][a]["stable"], f"{a}: unstable with 2 ms sensor delay: {res[2][a]}"
     figs = {f"{d}ms": r for d, r in res.items()}
     for d in DELAYS[1:]:

@@ -19,7 +19,7 @@ from drillarm_control.simulate import simulate
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.types import MESSAGE_TYPES
-from faultkit import Run, load, record_figure, write_scenario
+from faultkit import FAULT_CONTROLLER, Run, load, record_figure, write_scenario
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -68,7 +68,7 @@ def test_invalid_runtime_parameters_refused_run_unaffected(tmp_path, ros_domain,
     finally:
         run.stop_all()
     data = load(run.bag())
-    ref = simulate(str(scn), "pltv_mpc", duration_s=duration)
+    ref = simulate(str(scn), FAULT_CONTROLLER, duration_s=duration)
     for a, ax in data.axes.items():
         tr = ref.axes[a]
         assert np.array_equal(ax.u, tr.u), f"{a}: max |du| {np.max(np.abs(ax.u - tr.u))}"

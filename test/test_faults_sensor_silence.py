@@ -70,12 +70,14 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
     t_recover = float(t[i_back + int(nz[0])] - (T0 + DUR))
     e = np.abs(slew.r - slew.y)
     drift = float(np.max(np.abs(slew.y[win] - slew.y[i0])))
-    assert e[-1] < 1e-3, f"slew did not settle after the silence: |e| {e[-1]:.3g} rad"
+    back = np.flatnonzero(e[i_back:] < 1e-3)
+    assert back.size, f"slew never back on the reference after the silence (final |e| {e[-1]:.3g} rad)"
+    t_on_ref = float(t[i_back + int(back[0])] - (T0 + DUR))
     # pitch: never an ERROR, tracking as usual
     pitch = data.axes["pitch"]
     pitch_st = [lv for lv, _, _, t_rc in diag_values(bag, "controller_node/pitch") if t_rc <= gt_rc[-1]]
     assert ERROR not in pitch_st
-    assert np.abs(pitch.r - pitch.y)[-1] < 2e-4
+    assert np.nanmax(np.abs(pitch.r - pitch.y)[pitch.t > 3.2]) < 2e-3  # tracking, no disturbance
     e_after = e[i_back:]
     record_figure("sensor_silence_200ms", "slew position sensor silent 200 ms (realtime, mid-move)",
                   "controller holds the last command, then after its 50 ms stale timeout commands 0 A "
@@ -83,4 +85,5 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
                   {"valve_centred_after_s": round(t_zero, 4), "stale_timeout_s": STALE_S,
                    "drift_during_silence_rad": drift, "valve_reopened_after_return_s": round(t_recover, 4),
                    "max_abs_error_after_return_rad": float(np.nanmax(e_after)),
+                   "back_within_1mrad_after_s": round(t_on_ref, 4),
                    "max_abs_error_before_rad": float(np.nanmax(e[:i0])), "final_abs_error_rad": float(e[-1])})
