@@ -17,7 +17,9 @@ Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
   time in lockstep). The recorder ignores ``use_sim_time`` (forced False): it needs no clock.
 - Chunks of ``chunk_size_kib`` and a flush every ``flush_period_s`` of wall time: a SIGKILL
   loses at most that much.
-- SIGINT / SIGTERM: the bag is finalised (MCAP summary, ``metadata.yaml``) and the node exits 0.
+- SIGINT / SIGTERM: the messages still queued are recorded (until ``DRAIN_IDLE_S`` without
+  any, at most ``DRAIN_MAX_S``; a second signal stops at once), then the bag is finalised
+  (MCAP summary, ``metadata.yaml``) and the node exits 0.
 - An existing bag folder is never overwritten: with an explicit ``name`` the node logs an
   error and exits with code 2; with the default name (``drillarm_<YYYYmmdd-HHMMSS>``) a taken
   name gets a suffix ``_1``, ``_2``, ... (a restarted recorder starts a new bag).
@@ -54,6 +56,10 @@ from drillarm_msgs_py import conversions, qos, topics, types
 from .bag import BagWriter
 
 NS = 1_000_000_000
+DRAIN_IDLE_S = 0.2
+"""After SIGINT/SIGTERM: keep recording until no message has come for this long, s ..."""
+DRAIN_MAX_S = 3.0
+"""... but at most this long, s."""
 _STAMP_LE = struct.Struct("<iI").unpack_from
 _STAMP_BE = struct.Struct(">iI").unpack_from
 
@@ -333,6 +339,14 @@ def main(argv: list[str] | None = None) -> int:
         try:
             while not stop and rclpy.ok():
                 executor.spin_until_future_complete(never, timeout_sec=0.2)
+            # drain: what the publishers have delivered (and got acknowledged) may still wait in the
+            # reader queues; record until nothing comes for DRAIN_IDLE_S (at most DRAIN_MAX_S; a
+            # second signal stops at once)
+            end = time.monotonic() + DRAIN_MAX_S
+            last = -1
+            while len(stop) < 2 and rclpy.ok() and time.monotonic() < end and rec.bag.message_count != last:
+                last = rec.bag.message_count
+                executor.spin_until_future_complete(never, timeout_sec=DRAIN_IDLE_S)
         except ExternalShutdownException:
             pass
     finally:
