@@ -202,6 +202,7 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
         assert f["valve_centred_after_s"] <= 0.002, (a, f)  # centred from the first unanswered sample on
     record_figure("controller_killed_lockstep", "controller_node SIGKILL mid-move (lockstep)",
                   "plant waits lockstep_timeout_s (1 s wall, sim time frozen), then centres the valves "
-                  "and free-runs; run_graph raises LaunchError after the grace period; bag finalised",
+                  "and free-runs; run_graph raises LaunchError after the grace period (2 s after the "
+                  "lockstep timeout); bag finalised",
                   {"axes": figs, "lockstep_timeout_s": LOCKSTEP_TIMEOUT_S,
                    "launcher_done_after_kill_s": round(t_end - killed["t"], 3)})

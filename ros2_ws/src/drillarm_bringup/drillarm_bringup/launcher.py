@@ -39,7 +39,8 @@ class LaunchError(RuntimeError):
 @dataclass
 class RunSpec:
     """One graph run. ``period_s`` is the control period (s); ``grace_s`` how long plant and
-    recorder keep running after another node dies (s)."""
+    recorder keep running after another node dies (s; in lockstep counted from the plant's
+    lockstep timeout, see ``grace_period``)."""
 
     scenario: str
     controller: str = "pltv_mpc"
@@ -121,6 +122,13 @@ def _sim_time_from_log(plant: NodeProcess) -> float | None:
     return None
 
 
+def grace_period(spec: RunSpec) -> float:
+    """How long plant and recorder run on after another node died, s: ``grace_s``, in lockstep
+    plus the plant's ``lockstep_timeout_s`` (default 1 s), after which it centres the valves."""
+    extra = float(spec.plant_params.get("lockstep_timeout_s", 1.0)) if spec.mode == "lockstep" else 0.0
+    return spec.grace_s + extra
+
+
 def run_graph(spec: RunSpec) -> Path:
     """Run one scenario through the real graph; returns the bag folder.
 
@@ -168,8 +176,9 @@ def run_graph(spec: RunSpec) -> Path:
             failure = (f"{dead.name} exited with code {dead.returncode} before the scenario ended"
                        f"\n--- last lines of its log ({dead.log_path}) ---\n{dead.tail()}")
             if dead is not plant and plant.alive():
-                # Keep plant and recorder running so the bag shows how the arm responds.
-                time.sleep(spec.grace_s)
+                # Keep plant and recorder running so the bag shows how the arm responds; a lockstep
+                # plant responds (valves centred, free run) only after its lockstep timeout.
+                time.sleep(grace_period(spec))
             break
     finally:
         if bar is not None:
