@@ -2,13 +2,18 @@
 """Benchmark of PSO tuning (SPEC 4.3): closed-loop evaluations per second and the wall time
 of a paper-size run (swarm 100 x 100 iterations) for one axis.
 
-It runs the real tuner (objective.py on the step test, ProcessBackend with --workers) for a
-few iterations of a full-size swarm and *extrapolates* the 100-iteration wall time from
-them: t(100) ~= t_1 + 99 * mean(t_2 .. t_k). Iteration 1 evaluates every particle to the
-end; from iteration 2 on the early stop (personal-best bound) cuts runs short. Early
-iterations have the weakest bounds, so the extrapolation is an upper estimate.
+It runs the real tuner (objective.py on the axis's tuning cases, by default the step test and
+the precision case, one evaluation = both 3 s cases; ProcessBackend with --workers) for a few
+iterations of a full-size swarm and *extrapolates* the 100-iteration wall time from them:
+t(100) ~= t_1 + 99 * mean(t_2 .. t_k). Iteration 1 evaluates every particle to the end; from
+iteration 2 on the early stop (personal-best bound) cuts runs short. Early iterations have the
+weakest bounds, so the extrapolation is an upper estimate.
+
+``--checkpoint FILE`` instead reports the MEASURED wall time of a finished (or partial) tuning
+run from its checkpoint (tune writes <name>_<axis>_checkpoint.json with every iteration's wall).
 
     python scripts/bench_tune.py --axis slew --workers 2 --iterations 3 [--swarm 100] [--json out.json]
+    python scripts/bench_tune.py --checkpoint tune_runs/pltv_mpc/pltv_mpc_slew_checkpoint.json
 
 Goal (brief): a paper-size run of one axis within 30 minutes on this machine.
 """
@@ -26,7 +31,11 @@ import warnings
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--axis", choices=("slew", "pitch"), default="slew")
-    ap.add_argument("--controller", default="pltv_mpc", help="base configuration (eso_mpc kind)")
+    ap.add_argument("--controller", default="ltv_mpc", help="base configuration (eso_mpc kind)")
+    ap.add_argument("--scenario", action="append", default=None,
+                    help="tuning case (repeatable); default: the axis's TUNING_CASES")
+    ap.add_argument("--checkpoint", default=None,
+                    help="report the measured wall time of the run in this PSO checkpoint instead")
     ap.add_argument("--norm-config", default=None, help="default: ltv_mpc if shipped, else the base")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--swarm", type=int, default=100)
@@ -35,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the figures to this file")
     args = ap.parse_args(argv)
+    if args.checkpoint:
+        return _from_checkpoint(args.checkpoint, args.json)
     if args.iterations < 2:
         ap.error("--iterations must be >= 2 (iteration 1 has no early stop)")
     warnings.filterwarnings("ignore", category=PendingDeprecationWarning)
@@ -44,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     from drillarm_control.pso import ProcessBackend, PSOOptions, run_pso
 
     norm = args.norm_config or ("ltv_mpc" if "ltv_mpc" in list_configs() else args.controller)
-    obj, info = make_objective(args.axis, args.controller, norm_config=norm)
+    obj, info = make_objective(args.axis, args.controller, norm_config=norm, scenarios=args.scenario)
     space = mpc_space()
 
     # single-evaluation time in this process (no pool), full run
@@ -70,9 +81,11 @@ def main(argv: list[str] | None = None) -> int:
         "iteration_wall_s": walls, "evals_per_s_full": full_rate, "evals_per_s_early_stop": later_rate,
         "target": f"{n} x {args.target_iterations}",
         "extrapolated_wall_s": extrapolated, "measured_iterations": args.iterations,
-        "best_cost_after_measured": res.best_cost,
+        "best_cost_after_measured": res.best_cost, "cases_per_evaluation": len(obj.cases),
+        "load_average": os.getloadavg(),
     }
-    print(f"axis {args.axis} ({info['scenario']}), {args.workers} workers on {os.cpu_count()} cores")
+    print(f"axis {args.axis} ({info['scenario']}: {len(obj.cases)} x 3 s simulated per evaluation), "
+          f"{args.workers} workers on {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
     print(f"single evaluation in-process: {t_single:.3f} s; pool start {t_pool:.2f} s")
     print(f"iteration 1 (full runs):       {walls[0]:.1f} s -> {full_rate:.2f} evaluations/s")
     print(f"iterations 2..{args.iterations} (early stop): {sum(later) / len(later):.1f} s each -> "
@@ -81,6 +94,28 @@ def main(argv: list[str] | None = None) -> int:
           f"{extrapolated:.0f} s = {extrapolated / 60:.1f} min (goal: 30 min)")
     if args.json:
         with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
+def _from_checkpoint(path: str, json_out: str | None) -> int:
+    with open(path) as fh:
+        ck = json.load(fh)
+    hist = ck["history"]
+    n = ck["fingerprint"]["options"]["swarm_size"]
+    target = ck["fingerprint"]["options"]["iterations"]
+    walls = [h["wall_s"] for h in hist]
+    total = sum(walls)
+    out = {"checkpoint": path, "swarm": n, "iterations_done": len(hist), "target_iterations": target,
+           "measured_wall_s": total, "evals_per_s_mean": n * len(hist) / total if total else float("nan"),
+           "iteration_wall_s_min_median_max": [min(walls), sorted(walls)[len(walls) // 2], max(walls)],
+           "best_cost": hist[-1]["best_cost"], "best_params": hist[-1]["best_params"]}
+    print(f"{path}: {n} x {len(hist)}/{target} iterations, MEASURED wall {total:.0f} s = "
+          f"{total / 60:.1f} min, {out['evals_per_s_mean']:.2f} evaluations/s on average; "
+          "iteration wall min/median/max "
+          + "/".join(f"{w:.1f}" for w in out["iteration_wall_s_min_median_max"]) + " s")
+    if json_out:
+        with open(json_out, "w") as fh:
             json.dump(out, fh, indent=1)
     return 0
 
