@@ -338,7 +338,7 @@ def objective_terms(t, r, y, u, period_s: float) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class ClosedLoopObjective:
-    """Picklable PSO objective: the cost of a particle on one axis's step test.
+    """Picklable PSO objective: the cost of a particle on one tuning case of one axis.
 
     kind "improved": J = sum_i w_i term_i / norm_i over (ITAE, U2, E_T);
     kind "itae": J = ITAE / norm_0 (weights and other norms unused).
