@@ -221,7 +221,7 @@ def test_realtime_plant_and_controller_track_a_step(start_node, graph):
 
 
 @pytest.mark.parametrize("params, reason", [
-    ({"slew.mpc.Nc": 20}, r"Nc must be <= Np"),
+    ({"slew.mpc.Nc": 50}, r"Nc must be <= Np"),
     ({"slew.mpc.Q": -1.0}, r"weight Q must be a finite number >= 0"),
     ({"rate_hz": 0.0}, r"rate_hz.*out of range"),
     ({"controller": "no_such_config"}, r"unknown configuration 'no_such_config'"),
@@ -243,8 +243,9 @@ def test_invalid_parameters_refused_at_runtime(start_node, graph):
                      ({"scenario": "step_pitch"}, "read-only")):
         res = graph.set_parameters(node, bad)
         assert not res[0].successful and why in res[0].reason, (bad, res[0].reason)
+    mp = load_config("pltv_mpc").axis("slew").get("mpc")  # the shipped (PSO-tuned) values, unchanged
     assert graph.get_parameters(node, ["slew.mpc.Nc", "slew.mpc.R", "rate_hz", "slew.eso.w0"]) == \
-        {"slew.mpc.Nc": 3, "slew.mpc.R": 8.0e4, "rate_hz": 1000.0, "slew.eso.w0": 100.0}
+        {"slew.mpc.Nc": mp.Nc, "slew.mpc.R": mp.R, "rate_hz": 1000.0, "slew.eso.w0": 100.0}
     res = graph.set_parameters(node, {"slew.mpc.Q": 1.0e12})
     assert res[0].successful, res[0].reason
     assert graph.get_parameters(node, ["slew.mpc.Q"]) == {"slew.mpc.Q": 1.0e12}
