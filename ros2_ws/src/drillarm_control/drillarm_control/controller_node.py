@@ -61,19 +61,17 @@ logs it and exits with code 2; at run time the set is refused and the old value 
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from copy import copy
 
 import numpy as np
-import rclpy
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.node_support import ParameterError, float_range, run_node
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.timing import DelayStats
 from rcl_interfaces.msg import (
-    FloatingPointRange,
     ParameterDescriptor,
     SetParametersResult,
 )
@@ -119,14 +117,6 @@ ALIGN_AFTER_SAMPLES = 200
 """Real time: first phase alignment after this many samples (the mean arrival delay has settled)."""
 REALIGN_PERIOD_S = 5.0
 """Real time: re-align the timer phase this often, s."""
-
-
-class ParameterError(ValueError):
-    """An invalid parameter value (the message says which and why)."""
-
-
-def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
 
 
 class _Axis:
@@ -213,7 +203,7 @@ class ControllerNode(Node):
         d = ParameterDescriptor(name=name, description=description, read_only=read_only,
                                 dynamic_typing=dynamic)
         if frange is not None:
-            d.floating_point_range = _frange(*frange)
+            d.floating_point_range = float_range(*frange)
         if choices:
             d.additional_constraints = "one of: " + ", ".join(choices)
         try:
@@ -691,38 +681,8 @@ class ControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # Own SIGINT/SIGTERM handling (as recorder_node): the handler only sets a flag, checked between
-    # bounded spin slices, so a stop never lands inside a callback (rclpy's handler shuts the
-    # context down under a running timer callback, whose publish then raises).
-    from rclpy.signals import SignalHandlerOptions
-
-    stop: list[int] = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    node = None
-    try:
-        try:
-            node = ControllerNode()
-        except ParameterError as exc:
-            rclpy.logging.get_logger("controller_node").fatal(f"invalid parameters, not starting: {exc}")
-            return 2
-        from rclpy.experimental import EventsExecutor
-
-        ex = EventsExecutor()
-        ex.add_node(node)
-        # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
-        while rclpy.ok() and not node.done and not stop:
-            ex.spin_once(timeout_sec=0.1)
-        ex.shutdown()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    """Entry point of ``ros2 run``: spin ControllerNode until its run ends or SIGINT/SIGTERM."""
+    return run_node(ControllerNode, "controller_node", args)
 
 
 if __name__ == "__main__":

@@ -76,19 +76,16 @@ reason, old value kept). Only the timeouts and ``exit_at_end`` can change at run
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import time
 from collections import deque
 from dataclasses import fields, replace
 
-import rclpy
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.node_support import ParameterError, float_range, integer_range, run_node
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
     ParameterDescriptor,
     ParameterType,
     SetParametersResult,
@@ -130,18 +127,6 @@ PHYSICAL = {  # parameter -> (PlantParams section, field, unit)
     "F_0": ("pitch", "F_0", "N, static load on the cylinder opposing extension"),
 }
 RUNTIME = ("lockstep_timeout_s", "watchdog_timeout_s", "exit_at_end")
-
-
-class ParameterError(ValueError):
-    """An invalid parameter value (the message says which and why)."""
-
-
-def _frange(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-def _irange(lo: int, hi: int) -> list[IntegerRange]:
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
 class _AxisStats:
@@ -204,9 +189,9 @@ class PlantNode(Node):
                irange=None, choices: tuple[str, ...] | None = None):
         d = ParameterDescriptor(name=name, description=description, read_only=read_only)
         if frange is not None:
-            d.floating_point_range = _frange(*frange)
+            d.floating_point_range = float_range(*frange)
         if irange is not None:
-            d.integer_range = _irange(*irange)
+            d.integer_range = integer_range(*irange)
         if choices:
             d.additional_constraints = "one of: " + ", ".join(choices)
         try:
@@ -701,40 +686,8 @@ class PlantNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    # Own SIGINT/SIGTERM handling (as recorder_node): the handler only sets a flag, checked between
-    # bounded spin slices, so a stop never lands inside a callback (rclpy's handler shuts the
-    # context down under a running timer callback, whose publish then raises).
-    from rclpy.signals import SignalHandlerOptions
-
-    stop: list[int] = []
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    node = None
-    code = 0
-    try:
-        try:
-            node = PlantNode()
-        except ParameterError as exc:
-            rclpy.logging.get_logger("plant_node").fatal(f"invalid parameters, not starting: {exc}")
-            return 2
-        from rclpy.experimental import EventsExecutor
-
-        ex = EventsExecutor()
-        ex.add_node(node)
-        # spin_once loop: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
-        while rclpy.ok() and not node.done and not stop:
-            ex.spin_once(timeout_sec=0.1)
-        code = node.exit_code
-        ex.shutdown()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+    """Entry point of ``ros2 run``: spin PlantNode until its run ends or SIGINT/SIGTERM."""
+    return run_node(PlantNode, "plant_node", args)
 
 
 if __name__ == "__main__":

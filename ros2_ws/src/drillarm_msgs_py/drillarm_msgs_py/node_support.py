@@ -1,0 +1,75 @@
+"""What every drillarm node process shares: parameter errors and ranges, and the ``main()`` loop.
+
+The loop owns SIGINT/SIGTERM: the handler only sets a flag, checked between bounded spin slices,
+so a stop never lands inside a callback (rclpy's own handler shuts the context down under a
+running timer callback, whose publish then raises; and a background job of a non-interactive
+shell inherits SIGINT as ignored). A node that cannot start because of its parameters exits
+with ``EXIT_INVALID_PARAMETERS`` after logging the reason, so launchers and tests can tell it
+from a crash.
+"""
+from __future__ import annotations
+
+import signal
+from collections.abc import Callable
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+
+EXIT_INVALID_PARAMETERS = 2
+"""Process exit code of a node refused at start because of a parameter."""
+
+SPIN_SLICE_S = 0.1
+"""Longest spin slice, s: how late a stop request or the node's ``done`` flag is seen."""
+
+
+class ParameterError(ValueError):
+    """An invalid parameter value (the message says which and why)."""
+
+
+def float_range(lo: float, hi: float) -> list[FloatingPointRange]:
+    """A parameter descriptor's continuous range [lo, hi] (``floating_point_range``)."""
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+def integer_range(lo: int, hi: int) -> list[IntegerRange]:
+    """A parameter descriptor's integer range [lo, hi], step 1 (``integer_range``)."""
+    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+
+
+def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None) -> int:
+    """Initialise rclpy, build the node, spin it until it is ``done`` or stopped; the exit code.
+
+    ``make_node`` raises ``ParameterError`` for an invalid parameter (logged as fatal, exit
+    ``EXIT_INVALID_PARAMETERS``). The node may have a ``done`` flag (its run is over) and an
+    ``exit_code`` (returned; 0 if it has none).
+    """
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    stop: list[int] = []
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda signum, _frame: stop.append(signum))
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except ParameterError as exc:
+            rclpy.logging.get_logger(name).fatal(f"invalid parameters, not starting: {exc}")
+            return EXIT_INVALID_PARAMETERS
+        ex = EventsExecutor()
+        ex.add_node(node)
+        # spin_once slices: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
+        while rclpy.ok() and not getattr(node, "done", False) and not stop:
+            ex.spin_once(timeout_sec=SPIN_SLICE_S)
+        code = int(getattr(node, "exit_code", 0))
+        ex.shutdown()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
