@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -290,6 +291,11 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
             pubs[topics.sensor("slew")].publish(cv.sensor_msg("slew", ns, SLEW["y"][j]))
             pubs[topics.reference("slew")].publish(cv.reference_msg("slew", ns, SLEW["r"][j], 0.1))
             pubs[topics.valve_current("slew")].publish(cv.valve_current_msg("slew", ns, SLEW["u"][j]))
+            if j % 100 == 99:  # the controller's divergence monitor fires once, late in the run
+                st = "unstable" if j == 299 else "ok"
+                pubs[topics.DIAGNOSTICS].publish(cv.diagnostic_array(ns, [cv.diagnostic_status(
+                    "controller_node/slew", "drillarm/slew", "WARN" if j == 299 else "OK", st,
+                    {"controller_status": st, "solve_time_s": 1e-5})]))
             time.sleep(0.002)
         time.sleep(1.0)
     finally:
@@ -305,3 +311,10 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
     assert m["peak_current_A"] == pytest.approx(0.01, rel=1e-12)
     assert s["details"]["slew"]["samples_scored"] == n
     assert s["latency"]["slew"]["n"] == n  # every command matched to its sensor sample
+    # reproduce's loop status of a graph run: the same rules as the offline simulator's; a fired
+    # divergence monitor (a string value in /diagnostics) makes the run 'unstable'
+    from drillarm_bringup.reproduce import graph_status
+    run = load_run(tmp_path / "e2e")
+    assert run.monitor_fired == {"slew": True}
+    assert graph_status(run, "slew") == "unstable"
+    assert graph_status(replace(run, monitor_fired={}), "slew") == "ok"  # a 1 mrad lag on a ramp

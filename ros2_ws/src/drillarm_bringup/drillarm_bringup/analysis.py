@@ -127,6 +127,9 @@ class RunData:
     """False when the MCAP file has no summary (recorder killed)."""
     diagnostics: dict[str, dict[str, dict[str, float]]]
     """Status name -> key -> {last, median, p99, max} (numeric values only)."""
+    monitor_fired: dict[str, bool]
+    """Axis -> the controller reported ``controller_status: unstable`` (its divergence monitor) in
+    some /diagnostics message."""
     latency: dict[str, dict[str, float]]
     """Axis -> {turnaround_median_s, turnaround_p99_s[, command_latency_median_s, ..._p99_s], n}."""
     metadata: dict[str, str]
@@ -204,6 +207,18 @@ def _align(grid: np.ndarray, s: _Series, width: int) -> tuple[np.ndarray, str, i
 def _quantiles(x: Sequence[float]) -> dict[str, float]:
     a = np.asarray(x, dtype=float)
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(np.max(a))}
+
+
+def _monitor_fired(diag: list[Any]) -> dict[str, bool]:
+    """Axis -> did any ``controller_node/<axis>`` status say ``controller_status: unstable``."""
+    out: dict[str, bool] = {}
+    for arr in diag:
+        for st in arr.status:
+            if st.name.startswith("controller_node/"):
+                axis = st.name.split("/", 1)[1]
+                fired = conversions.diagnostic_values(st).get("controller_status") == "unstable"
+                out[axis] = out.get(axis, False) or fired
+    return out
 
 
 def _diag_summary(diag: list[Any]) -> dict[str, dict[str, dict[str, float]]]:
@@ -296,6 +311,7 @@ def load_run(bag_dir: Path | str) -> RunData:
                    controller=meta.get("controller", "") or "unknown", mode=mode or "unknown",
                    period_s=period, axes=axes, message_counts=dict(sorted(counts.items())),
                    finished=all(baglib.is_finished(p) for p in mcaps), diagnostics=_diag_summary(diag),
+                   monitor_fired=_monitor_fired(diag),
                    latency={a: v for a, v in latency.items() if v}, metadata=meta)
 
 

@@ -87,12 +87,19 @@ def _run_graph(axis: str, case: str, bag_root: Path) -> Series:
     run = load_run(bag)
     ax = run.axes[axis]
     met, _details = axis_metrics(ax, run.period_s)  # skips (and counts) samples missing in the bag
-    return Series(ax.t, ax.r, ax.y, ax.u, met, _graph_status(met, axis))
+    return Series(ax.t, ax.r, ax.y, ax.u, met, graph_status(run, axis))
 
 
-def _graph_status(met: dict, axis: str) -> str:
-    """'unstable' when the error grew to a tenth of the axis range (the offline simulator's rule)."""
-    return "unstable" if met["max_abs_error"] > 0.1 * (2.0 if axis == "slew" else 0.18) else "ok"
+def graph_status(run, axis: str) -> str:
+    """The offline simulator's loop status (simulate.axis_status: divergence monitor, divergence,
+    stop contact, limit cycle in the holds) of one axis of a recorded run, on the samples that
+    have reference and true position."""
+    from drillarm_control.simulate import axis_range, axis_status
+    from drillarm_plant.params import PlantParams
+    ax = run.axes[axis]
+    ok = np.isfinite(ax.r) & np.isfinite(ax.y)
+    lo, hi = axis_range(PlantParams(), axis)
+    return axis_status(ax.t[ok], ax.r[ok], ax.y[ok], lo, hi, monitor_fired=run.monitor_fired.get(axis, False))
 
 
 def ratio(new: float, old: float) -> float:
@@ -112,7 +119,8 @@ def _table(axis: str, cases: tuple[str, ...], runs: dict) -> str:
     for c in cases:
         m = runs[(axis, c)].metrics
         p = PAPER.get((axis, c), {})
-        flag = " (unstable)" if runs[(axis, c)].status != "ok" else ""
+        st = runs[(axis, c)].status
+        flag = f" ({st.replace('_', ' ')})" if st != "ok" else ""
         lines.append(f"| {LABEL[c]}{flag} | {_fmt(m['MEAE'])} | {_fmt(m['SDAE'])} | {_fmt(m['ITAE'])} | "
                      f"{_fmt(m['IAE'])} | {_fmt(m['max_abs_error'])} | {m['peak_current_A'] * 1e3:.2f} | "
                      f"{_fmt(p.get('MEAE', np.nan))} | {_fmt(p.get('SDAE', np.nan))} | "

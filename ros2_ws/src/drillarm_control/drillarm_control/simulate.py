@@ -229,7 +229,7 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
         du_max = getattr(getattr(c, "mpc", None), "params", None)
         du_max = du_max.du_max if du_max is not None else 0.005
         met = compute_metrics(t, ra["r"], ra["y"], ra["u"], u_max=u_max, du_max=du_max, period_s=ts)
-        lo, hi = _axis_range(plant.nominal_params, a)
+        lo, hi = axis_range(plant.nominal_params, a)
         status = axis_status(t, ra["r"], ra["y"], lo, hi, monitor_fired=unstable[a])
         fallbacks = int(getattr(getattr(c, "mpc", None), "fallbacks", 0))
         out[a] = AxisTrace(t=t, r=ra["r"], y=ra["y"], y_meas=ra["y_meas"], u=ra["u"],
@@ -241,7 +241,7 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
     return SimResult(scenario=sc.name, config=name, period_s=ts, axes=out, wall_s=wall)
 
 
-def _axis_range(params, axis: str) -> tuple[float, float]:
+def axis_range(params, axis: str) -> tuple[float, float]:
     """Hard stops of an axis (SPEC 2.3, 2.4): gear angle theta_min..theta_max, rad; stroke 0..L, m."""
     if axis == "slew":
         return float(params.slew.theta_min), float(params.slew.theta_max)
