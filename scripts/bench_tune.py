@@ -2,8 +2,8 @@
 """Benchmark of PSO tuning (SPEC 4.3): closed-loop evaluations per second and the wall time
 of a paper-size run (swarm 100 x 100 iterations) for one axis.
 
-It runs the real tuner (objective.py on the axis's tuning cases, by default the step test and
-the precision case, one evaluation = both 3 s cases; ProcessBackend with --workers) for a few
+It runs the real tuner (objective.py on the axis's tuning cases, by default the step test, the
+precision case and the field case, one evaluation = the three cases; ProcessBackend with --workers) for a few
 iterations of a full-size swarm and *extrapolates* the 100-iteration wall time from them:
 t(100) ~= t_1 + 99 * mean(t_2 .. t_k). Iteration 1 evaluates every particle to the end; from
 iteration 2 on the early stop (personal-best bound) cuts runs short. Early iterations have the

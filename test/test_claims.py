@@ -49,7 +49,7 @@ def _tuned_vs_paper(axis: str, scenarios) -> tuple[float, float]:
 
 @pytest.mark.parametrize("axis", ["slew", "pitch"])
 def test_tuned_set_beats_the_paper_optimum_on_the_tuning_objective(axis):
-    """J summed over the tuning cases (step test + precision case), each normalised by ltv_mpc."""
+    """J summed over the tuning cases (step test, precision case, field case), each normalised by ltv_mpc."""
     assert TUNING_CASES[axis][0] == TUNING_SCENARIO[axis]
     j_tuned, j_paper = _tuned_vs_paper(axis, None)
     assert j_tuned < j_paper

@@ -12,7 +12,7 @@ from drillarm_plant.plant import Plant
 from drillarm_plant.scenarios import list_scenarios, load_scenario
 
 SHIPPED = ["bolt_pattern", "paper_pitch", "paper_slew", "step_pitch", "step_slew",
-           "tune_pitch", "tune_slew"]  # the last two: the PSO precision cases (drillarm_control tuning)
+           "tune_pitch", "tune_pitch_field", "tune_slew", "tune_slew_field"]  # tune_*: PSO cases
 
 
 def quintic(t, t0, t1, a, b):

@@ -1,7 +1,8 @@
 """PSO tuning on the real closed loop (SPEC 4.3, 4.4): objective, CLI, outputs, backends, shipped sets.
 
-The objective is the sum over the tuning cases of each axis (the step test and the small-signal
-precision case, objective.TUNING_CASES), each normalised by the untuned ltv_mpc on its own case."""
+The objective is the sum over the tuning cases of each axis (the step test, the small-signal
+precision case and that case on the field plant, objective.TUNING_CASES), each normalised by the
+untuned ltv_mpc on its own case."""
 
 from __future__ import annotations
 
@@ -49,10 +50,13 @@ def slew_objective():
 
 
 # ---------------------------------------------------------------------------- the loop and J
-@pytest.mark.parametrize("axis,config", [("slew", "pltv_mpc"), ("pitch", "pid")])
-def test_objective_loop_equals_the_offline_simulator(axis, config):
-    res = simulate(TUNING_SCENARIO[axis], config, axes=(axis,))
-    out = run_axis(axis, TUNING_SCENARIO[axis], load_config(config))
+@pytest.mark.parametrize("axis,config,case", [("slew", "pltv_mpc", 0), ("pitch", "pid", 0),
+                                              ("slew", "pltv_mpc", 2), ("pitch", "pltv_mpc", 2)])
+def test_objective_loop_equals_the_offline_simulator(axis, config, case):
+    """Also on the field case: the same off-nominal plant and the same noise draws (seed 0)."""
+    sc = TUNING_CASES[axis][case]
+    res = simulate(sc, config, axes=(axis,))
+    out = run_axis(axis, sc, load_config(config))
     assert out.complete
     tr = res.axes[axis]
     np.testing.assert_array_equal(out.t, tr.t)
@@ -61,10 +65,10 @@ def test_objective_loop_equals_the_offline_simulator(axis, config):
     np.testing.assert_array_equal(out.u, tr.u)
 
 
-def test_default_cases_are_the_step_test_and_the_precision_case(slew_objective):
+def test_default_cases_are_the_step_test_and_the_precision_cases(slew_objective):
     obj, info = slew_objective
     assert isinstance(obj, CaseSumObjective)
-    assert obj.scenarios == TUNING_CASES["slew"] == ("step_slew", "tune_slew")
+    assert obj.scenarios == TUNING_CASES["slew"] == ("step_slew", "tune_slew", "tune_slew_field")
     assert TUNING_SCENARIO["slew"] in obj.scenarios
     for c in obj.cases:
         assert c.axis == "slew" and c.base == obj.base
@@ -94,8 +98,8 @@ def test_improved_objective_is_normalised_per_case_by_the_untuned_controller(sle
     norm = load_config(info["norm_config"])
     own = {k: getattr(norm.axis("slew").get("mpc"), k) for k in PAPER_OPTIMUM}
     ev = obj.with_base(norm).evaluate(own)
-    assert ev["complete"] and ev["cost"] == pytest.approx(2.0, rel=1e-12)
-    assert [c["cost"] for c in ev["cases"]] == pytest.approx([1.0, 1.0], rel=1e-12)
+    assert ev["complete"] and ev["cost"] == pytest.approx(len(obj.cases), rel=1e-12) and len(obj.cases) == 3
+    assert [c["cost"] for c in ev["cases"]] == pytest.approx([1.0, 1.0, 1.0], rel=1e-12)
     assert replace(obj.cases[0], base=norm).evaluate(own)["cost"] == pytest.approx(1.0, rel=1e-12)
 
 
@@ -104,10 +108,10 @@ def test_early_stop_returns_a_lower_bound_above_the_bound(slew_objective):
     p = {"Np": 15, "Nc": 5, "Q": 2e14, "R": 8e4, "S": 600.0}
     full = obj.evaluate(p)
     assert full["complete"]
-    c1, c2 = (c["cost"] for c in full["cases"])
-    assert full["cost"] == pytest.approx(c1 + c2, rel=1e-12)
-    # a bound inside the first case stops there; one inside the second case stops in the second
-    for bound, n_cases in ((0.3 * c1, 1), (c1 + 0.3 * c2, 2)):
+    c1, c2, c3 = (c["cost"] for c in full["cases"])
+    assert full["cost"] == pytest.approx(c1 + c2 + c3, rel=1e-12)
+    # a bound inside a case stops in that case
+    for bound, n_cases in ((0.3 * c1, 1), (c1 + 0.3 * c2, 2), (c1 + c2 + 0.3 * c3, 3)):
         cut = obj.evaluate(p, bound=bound)
         assert cut["reason"] == "bound" and len(cut["cases"]) == n_cases
         assert bound < cut["cost"] <= full["cost"]
@@ -221,10 +225,10 @@ def test_cli_outputs_load_in_the_controller_config_loader(tmp_path, capsys):
     base_mpc = base.axis("slew").get("mpc")
     assert dict(zip(names, params[0], strict=True)) == {k: getattr(base_mpc, k) for k in PAPER_OPTIMUM}
     assert dict(zip(names, params[1], strict=True)) == PAPER_OPTIMUM
-    assert hist["evaluations"]["costs"][0] == pytest.approx(2.0, rel=1e-12)  # 1 per case for the base
+    assert hist["evaluations"]["costs"][0] == pytest.approx(3.0, rel=1e-12)  # 1 per case for the base
     assert hist["best_cost"] <= min(hist["evaluations"]["costs"][:2])
     assert record["base"] == "ltv_mpc"
-    assert set(record["axes"]["slew"]["best_terms"]) == {"step_slew", "tune_slew"}
+    assert set(record["axes"]["slew"]["best_terms"]) == set(TUNING_CASES["slew"])
 
 
 def test_cli_scenario_option_is_repeatable_and_replaces_the_cases(tmp_path, capsys):

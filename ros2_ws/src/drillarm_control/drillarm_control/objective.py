@@ -1,14 +1,19 @@
 """Closed-loop tuning objectives for the PSO (SPEC 4.3, 4.4; paper section 3.3, Eq. 25).
 
 Tuning cases (project decision, docs/tuning/README.md): per axis the objective is the sum over
-two cases, each normalised on its own (:class:`CaseSumObjective`, ``TUNING_CASES``):
+three cases, each normalised on its own (:class:`CaseSumObjective`, ``TUNING_CASES``):
 
 - the SPEC 4.3 step test (``step_slew`` 0.1 rad / ``step_pitch`` 20 mm): what SPEC and the paper
   prescribe; it exercises the large-signal, valve-saturated transient;
 - the small-signal precision case (``tune_slew`` / ``tune_pitch``): a quintic move well inside the
   valve's speed limit and a load step during the hold, 3 s. Tuned on the step tests alone, PSO
   dropped Q (errors at the 1e-6 rad level are invisible next to the rate-limited transient) and
-  the slew set came out ~25x worse than the untuned ltv_mpc on paper_slew.
+  the slew set came out ~25x worse than the untuned ltv_mpc on paper_slew;
+- the same precision case on bolt_pattern's field plant (``tune_slew_field`` /
+  ``tune_pitch_field``: off nominal, sensor resolution and noise on): tuned on the nominal,
+  noise-free cases alone, PSO pushed Q/R to the top of the box, and that set falls into a
+  rate-saturated limit cycle (slew 0.8 mrad, pitch 0.2 mm) as soon as the position sensor is
+  noisy. The case keeps the tuned set robust where it will run.
 
 ``--scenario`` (repeatable) replaces the cases. Improved objective of one axis on one case::
 
@@ -70,9 +75,10 @@ from .pso import DEFAULT_PENALTY, Param, ParamSpace
 
 #: SPEC 4.3 step test and validation case of each axis (SPEC 4.3, 5).
 TUNING_SCENARIO: dict[str, str] = {"slew": "step_slew", "pitch": "step_pitch"}
-#: Default PSO tuning cases per axis: the step test + the small-signal precision case (module doc).
-TUNING_CASES: dict[str, tuple[str, ...]] = {"slew": ("step_slew", "tune_slew"),
-                                            "pitch": ("step_pitch", "tune_pitch")}
+#: Default PSO tuning cases per axis: the step test, the small-signal precision case and that case
+#: on the field plant with real sensors (module doc).
+TUNING_CASES: dict[str, tuple[str, ...]] = {"slew": ("step_slew", "tune_slew", "tune_slew_field"),
+                                            "pitch": ("step_pitch", "tune_pitch", "tune_pitch_field")}
 VALIDATION_SCENARIO: dict[str, str] = {"slew": "paper_slew", "pitch": "paper_pitch"}
 
 #: Floor of the final-error normaliser: sensor resolution per axis (SPEC 2.6), rad or m.
@@ -549,7 +555,7 @@ def make_objective(axis: str, base: ControllerConfig | str, norm_config: Control
     normalised on its own case.
 
     scenarios: a scenario name/path or a sequence of them; default ``TUNING_CASES[axis]`` (the
-    step test and the precision case). eso_mpc: the improved objective with AHP weights,
+    step test, the precision case and the field case). eso_mpc: the improved objective with AHP weights,
     normalised by ``norm_config`` (default ``ltv_mpc``, the untuned controller). pid / adrc:
     ITAE, normalised by ``base`` as given (the paper's gains) unless ``norm_config`` says
     otherwise. Returns (objective, info) where info has the normaliser's name, per-case terms

@@ -9,8 +9,9 @@ Examples::
     tune ... --scheduler tcp://10.0.0.5:8786              # evaluate on a Dask cluster
 
 Per axis the tuner minimises the objective of objective.py summed over the axis's tuning
-cases (default: the SPEC 4.3 step test step_<axis> and the small-signal precision case
-tune_<axis>, each normalised on its own; ``--scenario`` replaces them, repeatable), then
+cases (default: the SPEC 4.3 step test step_<axis>, the small-signal precision case
+tune_<axis> and that case on the field plant tune_<axis>_field, each normalised on its own;
+``--scenario`` replaces them, repeatable), then
 validates the best set on the 40 s scenario (paper_slew / paper_pitch) next to the base
 configuration (and, for the MPC, the paper's optimum) and prints the metric rows.
 
@@ -130,8 +131,8 @@ def tune_axis(axis: str, base: ControllerConfig, *, name: str, out_dir: Path, op
               log=print) -> tuple[ControllerConfig, dict[str, Any]]:
     """Tune one axis of ``base``; returns (tuned configuration, JSON-able record).
 
-    scenarios: tuning cases (names or YAML paths); default TUNING_CASES[axis] (the step test and
-    the precision case).
+    scenarios: tuning cases (names or YAML paths); default TUNING_CASES[axis] (the step test, the
+    precision case and the field case).
     """
     objective, info = make_objective(axis, base, norm_config=norm_config, scenarios=scenarios)
     space = space_for(base.kind, tune_w0=tune_w0, overrides=ranges)
