@@ -100,9 +100,9 @@ def record_figure(key: str, fault: str, what_happens: str, measured: Mapping[str
 
 
 # --- the graph ---------------------------------------------------------------------------------
-# The fault runs use the paper's optimum set: the PSO-tuned pltv_mpc (slew Np 20, Nc 15) needs
-# up to ~0.6 ms per QP step here (p99), too slow for a 1 kHz realtime loop in Python on this
-# 2-core machine (command latency grew to ~0.6 s and the slew axis did not settle). Open issue.
+# The fault runs use the paper's optimum set: the PSO-tuned pltv_mpc (slew Np 19 / Nc 13, pitch Np 15 /
+# Nc 13) costs about 2x per QP step, and under load its tail did not fit a 1 kHz realtime loop in
+# Python on this 2-core machine (the previous tuned set: command latency grew to ~0.6 s). Open issue.
 FAULT_CONTROLLER = "pltv_mpc_paper"
 
 

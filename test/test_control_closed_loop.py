@@ -141,11 +141,6 @@ def test_friction_compensation_beats_no_friction_compensation(runs):
 
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "PSO-tuned pltv_mpc (slew Np 20, Nc 15, Q 2e15) stays bounded on bolt_pattern (off-nominal plant, "
-    "noisy sensors) but does not settle: slew error oscillates 0.2-0.9 mrad in the last second "
-    "(the paper-optimum set settled below 0.1 mrad). Tuning on the nominal plant with ideal sensors "
-    "bought accuracy with robustness; open issue."))
 def test_bolt_pattern_field_case_is_stable(bolt):
     """Off-nominal plant (J_t +20 %, beta_e -15 %, friction +30 %, dead zone +50 %) with sensor
     resolution and noise: PLTV-MPC stays stable on both axes (status ok, limits kept, error

@@ -7,7 +7,7 @@ recorder processes). The first ``DRILLARM_FAULT_BOLT_S`` seconds (default 8: the
 load steps at 1 s and the first slew move 4-8 s; 44 for the whole pattern) keep the suite
 short. Asserted: every run completes with finite currents within the limit (an unstable
 baseline is reported, not a crash); both PLTV-MPC sets stay stable (max |e| below a tenth
-of the moves), the paper set also settles (|e| at the end of the window). Figures: MEAE,
+of the moves) and settle (|e| at the end of the window). Figures: MEAE,
 max |e|, final |e|, stable and settled per axis and controller.
 """
 from __future__ import annotations
@@ -59,11 +59,11 @@ def test_bolt_pattern_controllers_through_the_graph(tmp_path, monkeypatch):
                               "stable": bool(m["max_abs_error"] < BOUNDED[a]),
                               "settled": bool(m["final_abs_error"] < SETTLED[a])}
     for a in ("slew", "pitch"):
-        # PLTV-MPC, the shipped PSO-tuned set and the paper's optimum: stable; the paper set also settles
-        # (the tuned one stays bounded but may keep a sub-mrad oscillation here: reported)
+        # PLTV-MPC, the shipped PSO-tuned set (tuned with this field plant in its objective) and the
+        # paper's optimum: stable and settled
         for c in ("pltv_mpc", "pltv_mpc_paper"):
             assert figs[c][a]["stable"], f"{c} not stable ({a}): {figs[c][a]}"
-        assert figs["pltv_mpc_paper"][a]["settled"], (a, figs["pltv_mpc_paper"][a])
+            assert figs[c][a]["settled"], f"{c} not settled ({a}): {figs[c][a]}"
     record_figure("bolt_pattern", f"bolt_pattern field case, first {DURATION_S:g} s (lockstep, graph)",
                   "PLTV-MPC stays stable; baselines reported as they are (paper gains may be unstable)",
                   {"duration_s": DURATION_S, "controllers": figs})
