@@ -488,9 +488,7 @@ class PlantNode(Node):
             self._current[a] = 0.0
             self._last_cmd_wall[a] = -math.inf
             self._cmd_hist[a].clear()
-        self._ramping.update(self.axes)
-        self._fresh.clear()
-        self._ramp_end.clear()
+        self._centred(self.axes)
         self.waiting_s += time.monotonic() - self._sample_wall
         self.mode = "free_run"
         self._start_wall_timer()
@@ -531,9 +529,7 @@ class PlantNode(Node):
                 if not st.tripped:
                     st.tripped = True
                     st.trips += 1
-                    self._ramping.add(a)
-                    self._fresh.discard(a)
-                    self._ramp_end.pop(a, None)
+                    self._centred((a,))
                     if rt:
                         self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
                                                   "watchdog centres the valve (0 A)")
@@ -561,6 +557,13 @@ class PlantNode(Node):
         if rt:
             due = self._rt_origin_wall + (self.plant.k - self._rt_origin_k) * period
             self.lateness.add(time.monotonic() - due)
+
+    def _centred(self, axes) -> None:
+        """The valves of ``axes`` were centred: their next commands re-engage with the soft start."""
+        for a in axes:
+            self._ramping.add(a)
+            self._fresh.discard(a)
+            self._ramp_end.pop(a, None)
 
     def _ramped(self, currents: dict[str, float]) -> dict[str, float]:
         """Soft start after a centring: the applied current may rise (or change sign) by at most
