@@ -108,15 +108,38 @@ def test_early_stop_returns_a_lower_bound_above_the_bound(slew_objective):
     p = {"Np": 15, "Nc": 5, "Q": 2e14, "R": 8e4, "S": 600.0}
     full = obj.evaluate(p)
     assert full["complete"]
-    c1, c2, c3 = (c["cost"] for c in full["cases"])
-    assert full["cost"] == pytest.approx(c1 + c2 + c3, rel=1e-12)
-    # a bound inside a case stops in that case
+    listed = [c["cost"] for c in full["cases"]]
+    assert [c["scenario"] for c in full["cases"]] == list(obj.scenarios)
+    assert full["cost"] == pytest.approx(sum(listed), rel=1e-12)
+    # the cases run in obj.order (the field case first); a bound inside a case stops in that case
+    c1, c2, c3 = (listed[i] for i in obj.order)
     for bound, n_cases in ((0.3 * c1, 1), (c1 + 0.3 * c2, 2), (c1 + c2 + 0.3 * c3, 3)):
         cut = obj.evaluate(p, bound=bound)
         assert cut["reason"] == "bound" and len(cut["cases"]) == n_cases
+        assert {c["scenario"] for c in cut["cases"]} == {obj.scenarios[i] for i in obj.order[:n_cases]}
         assert bound < cut["cost"] <= full["cost"]
     # a bound the particle stays under changes nothing
     assert obj.evaluate(p, bound=2.0 * full["cost"])["cost"] == full["cost"]
+
+
+def test_evaluation_order_puts_the_field_case_first_and_changes_no_result(slew_objective):
+    obj, _ = slew_objective
+    assert obj.scenarios[obj.order[0]] == "tune_slew_field"  # off-nominal plant and sensors
+    assert sorted(obj.order) == [0, 1, 2]
+    listed = CaseSumObjective(obj.cases, order=(0, 1, 2))
+    space, opts = mpc_space(), PSOOptions(swarm_size=4, iterations=3)
+    runs = [run_pso(o, space, opts, seed=8, progress=False, early_stop=es)
+            for o, es in ((obj, True), (listed, True), (obj, False))]
+    for r in runs[1:]:
+        assert r.best_params == runs[0].best_params and r.best_cost == runs[0].best_cost
+        np.testing.assert_array_equal(r.evaluated_x, runs[0].evaluated_x)
+    # a complete evaluation costs the same float in any order; only stopped ones (lower bounds) differ
+    full = runs[2].evaluated_costs
+    for r in runs[:2]:
+        same = r.evaluated_costs == full
+        assert 0 < np.count_nonzero(~same) and np.all(r.evaluated_costs[~same] < full[~same])
+    with pytest.raises(ValueError, match="permutation"):
+        CaseSumObjective(obj.cases, order=(0, 0, 1))
 
 
 def test_diverging_particle_gets_the_finite_penalty_not_a_crash(slew_objective):

@@ -429,6 +429,28 @@ class ClosedLoopObjective:
                 "period_s": self.period_s, "final_floor": self.final_floor}
 
 
+def evaluation_order(scenarios) -> tuple[int, ...]:
+    """Order in which :class:`CaseSumObjective` runs its cases when a bound is given.
+
+    Off-nominal cases first (a scenario with ``plant`` or ``sensors`` overrides, the field
+    cases), then the others as listed. Why: on the field case a poor particle fails (a
+    sensor-noise limit cycle, a slow settle) and its running cost passes its personal best
+    early, while every particle scores about the same on the valve-saturated step test.
+    Measured on the slew swarm of the shipped run (iteration 90, 100 particles, each with its
+    personal best as bound, one process): 71 s in the listed order (step, precision, field),
+    55 s field first.
+    """
+    from drillarm_plant.scenarios import load_scenario
+
+    names = list(scenarios)
+    field_first = [i for i, n in enumerate(names) if _off_nominal(load_scenario(n))]
+    return tuple(field_first + [i for i in range(len(names)) if i not in field_first])
+
+
+def _off_nominal(sc) -> bool:
+    return bool(sc.plant) or bool(sc.sensors)
+
+
 @dataclass(frozen=True)
 class CaseSumObjective:
     """Picklable PSO objective: the sum of :class:`ClosedLoopObjective` costs over tuning cases.
@@ -436,9 +458,16 @@ class CaseSumObjective:
     All cases share the axis, base, kind and weights; each has its own normalisers. A particle
     penalised in any case gets the penalty (not a sum). Early stop: the bound is spent case by
     case (finished costs + the running case's partial sum, a lower bound of the total).
+
+    Evaluation order (``order``, indices into ``cases``; default :func:`evaluation_order`):
+    only with a bound does it matter, and only for the time spent: a complete evaluation's
+    cost is summed in the listed order whatever the order of the runs, so costs, the swarm
+    and the result are the same for every order (tested); a particle stopped at the bound
+    records a different lower bound (all above its personal best).
     """
 
     cases: tuple[ClosedLoopObjective, ...]
+    order: tuple[int, ...] | None = None
     supports_bound: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
@@ -448,6 +477,10 @@ class CaseSumObjective:
         for c in self.cases[1:]:
             if (c.axis, c.kind, c.base, c.weights) != (first.axis, first.kind, first.base, first.weights):
                 raise ValueError("all tuning cases must share axis, kind, base and weights")
+        if self.order is None:
+            object.__setattr__(self, "order", evaluation_order(self.scenarios))
+        elif sorted(self.order) != list(range(len(self.cases))):
+            raise ValueError(f"order must be a permutation of 0..{len(self.cases) - 1}, got {self.order}")
 
     @property
     def axis(self) -> str:
@@ -473,25 +506,37 @@ class CaseSumObjective:
         return self.cases[0].config_for(params)
 
     def with_base(self, base: ControllerConfig) -> CaseSumObjective:
-        """The same objective (cases, norms) with another base configuration."""
-        return CaseSumObjective(tuple(replace(c, base=base) for c in self.cases))
+        """The same objective (cases, norms, order) with another base configuration."""
+        return CaseSumObjective(tuple(replace(c, base=base) for c in self.cases), self.order)
 
     def evaluate(self, params: dict[str, Any], bound: float | None = None) -> dict[str, Any]:
-        """{'cost', 'complete', 'reason', 'cases': [per-case evaluate() with 'scenario']}."""
+        """{'cost', 'complete', 'reason', 'cases': [per-case evaluate() with 'scenario']}.
+
+        ``cases`` holds the cases that ran (all of them when complete), in the listed order;
+        the cases run in ``order``, and a complete cost is the sum in the listed order."""
         total = 0.0
-        per_case = []
-        for c in self.cases:
+        done: dict[int, dict[str, Any]] = {}
+
+        def out(cost: float, reason: str) -> dict[str, Any]:
+            return {"cost": cost, "complete": not reason, "reason": reason,
+                    "cases": [done[i] for i in sorted(done)]}
+
+        for i in self.order:
+            c = self.cases[i]
             rest = None if bound is None else bound - total
             if rest is not None and rest < 0.0:  # already above the bound: the rest only adds
-                return {"cost": total, "complete": False, "reason": "bound", "cases": per_case}
+                return out(total, "bound")
             ev = c.evaluate(params, rest)
-            per_case.append({"scenario": c.scenario, **ev})
+            done[i] = {"scenario": c.scenario, **ev}
             if ev["reason"] not in ("", "bound"):
-                return {"cost": c.penalty, "complete": False, "reason": ev["reason"], "cases": per_case}
+                return out(c.penalty, ev["reason"])
             total += float(ev["cost"])
             if ev["reason"] == "bound":
-                return {"cost": total, "complete": False, "reason": "bound", "cases": per_case}
-        return {"cost": total, "complete": True, "reason": "", "cases": per_case}
+                return out(total, "bound")
+        total = 0.0
+        for i in range(len(self.cases)):  # the listed order: the same float sum for every order
+            total += float(done[i]["cost"])
+        return out(total, "")
 
     def __call__(self, params: dict[str, Any], bound: float | None = None) -> float:
         return float(self.evaluate(params, bound)["cost"])
