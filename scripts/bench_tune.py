@@ -12,8 +12,17 @@ weakest bounds, so the extrapolation is an upper estimate.
 ``--checkpoint FILE`` instead reports the MEASURED wall time of a finished (or partial) tuning
 run from its checkpoint (tune writes <name>_<axis>_checkpoint.json with every iteration's wall).
 
+``--replay RUN.json --at 1,10,50,90`` re-evaluates whole iterations of a finished run (the
+tuning record tune writes, with every evaluated particle): the swarm as it was at those
+iterations, each particle bounded by its personal best from the record, on ``--workers``
+processes, timed; the 100-iteration wall is interpolated from them (measured iterations,
+linear in between). It also checks the record: every complete evaluation must give the
+recorded cost to the bit, every stopped one a bound above the personal best. ``--order
+listed`` runs the cases in their listed order instead of the field case first.
+
     python scripts/bench_tune.py --axis slew --workers 2 --iterations 3 [--swarm 100] [--json out.json]
     python scripts/bench_tune.py --checkpoint tune_runs/pltv_mpc/pltv_mpc_slew_checkpoint.json
+    python scripts/bench_tune.py --replay tune_runs/pltv_mpc/pltv_mpc.json --axis slew --at 1,10,30,60,90
 
 Goal (brief): a paper-size run of one axis within 30 minutes on this machine.
 """
@@ -43,9 +52,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--target-iterations", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--replay", default=None, metavar="RUN.json",
+                    help="re-evaluate iterations of the run in this tuning record (see --at)")
+    ap.add_argument("--at", default="1,10,30,60,90", help="--replay: iterations (1-based), comma-separated")
+    ap.add_argument("--order", choices=("default", "listed"), default="default",
+                    help="--replay: case order (default: the field case first)")
     args = ap.parse_args(argv)
     if args.checkpoint:
         return _from_checkpoint(args.checkpoint, args.json)
+    if args.replay:
+        warnings.filterwarnings("ignore", category=PendingDeprecationWarning)
+        at = sorted({int(x) for x in args.at.split(",") if x.strip()})
+        return _replay(args.replay, args.axis, at, args.workers, args.order, args.json)
     if args.iterations < 2:
         ap.error("--iterations must be >= 2 (iteration 1 has no early stop)")
     warnings.filterwarnings("ignore", category=PendingDeprecationWarning)
@@ -96,6 +114,64 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)
     return 0
+
+
+def _replay(path: str, axis: str, at: list[int], workers: int, order: str, json_out: str | None) -> int:
+    import numpy as np
+    from drillarm_control.objective import CaseSumObjective, make_objective
+    from drillarm_control.pso import ProcessBackend
+
+    with open(path) as fh:
+        rec = json.load(fh)
+    ax = rec["axes"][axis]
+    pso, info = ax["pso"], ax["info"]
+    ev = pso.get("evaluations") or {}
+    if not ev.get("params"):
+        print(f"{path} has no evaluated particles (docs/tuning keeps them out; use the run folder's record)",
+              file=sys.stderr)
+        return 2
+    names, params, costs = ev["names"], ev["params"], np.asarray(ev["costs"], dtype=float)
+    n = int(pso["options"]["swarm_size"])
+    total_iters = int(pso["iterations_done"])
+    if not at or at[0] < 1 or at[-1] > total_iters:
+        print(f"--at must lie in 1..{total_iters}", file=sys.stderr)
+        return 2
+    obj, _ = make_objective(axis, rec["base"], norm_config=info["norm_config"], scenarios=info["scenarios"])
+    if order == "listed":
+        obj = CaseSumObjective(obj.cases, order=tuple(range(len(obj.cases))))
+    walls, mismatches, stopped = {}, 0, {}
+    with ProcessBackend(workers=workers) as backend:
+        for k in at:
+            idx = range((k - 1) * n, k * n)
+            batch = [{nm: (int(v) if nm in ("Np", "Nc") else v)
+                      for nm, v in zip(names, params[i], strict=True)} for i in idx]
+            bounds = None if k == 1 else [float(costs[j:(k - 1) * n:n].min()) for j in range(n)]
+            t0 = time.perf_counter()
+            got = np.asarray(backend.map(obj, batch, bounds), dtype=float)
+            walls[k] = time.perf_counter() - t0
+            want = costs[list(idx)]
+            bnd = np.full(n, np.inf) if bounds is None else np.asarray(bounds)
+            # exact where the record is complete; a stopped run on either side is above the bound
+            ok = (got == want) | ((got > bnd) & (want > bnd))
+            mismatches += int(np.count_nonzero(~ok))
+            stopped[k] = int(np.count_nonzero(got != want))
+            print(f"iteration {k}: {walls[k]:.1f} s for {n} particles ({stopped[k]} stopped at the bound)",
+                  flush=True)
+    ks = np.arange(1, total_iters + 1)
+    interp = np.interp(ks, np.array(at, dtype=float), np.array([walls[k] for k in at]))
+    est = float(interp.sum())
+    out = {"record": path, "axis": axis, "order": list(obj.order), "scenarios": info["scenarios"],
+           "workers": workers, "cores": os.cpu_count(), "swarm": n, "iterations": total_iters,
+           "measured_iteration_wall_s": walls, "stopped_at_bound": stopped,
+           "interpolated_wall_s": est, "record_mismatches": mismatches, "load_average": os.getloadavg()}
+    print(f"{axis}: case order {[info['scenarios'][i] for i in obj.order]}, {workers} workers, "
+          f"load average {os.getloadavg()[0]:.2f}")
+    print(f"{n} x {total_iters} run, INTERPOLATED from {len(at)} re-run iterations {at}: {est:.0f} s = "
+          f"{est / 60:.1f} min (goal: 30 min); record check: {mismatches} mismatches")
+    if json_out:
+        with open(json_out, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0 if mismatches == 0 else 1
 
 
 def _from_checkpoint(path: str, json_out: str | None) -> int:
