@@ -44,7 +44,6 @@ controller with stale input sends 0 A every tick stamped with the last sample).
 """
 from __future__ import annotations
 
-import signal
 import struct
 import sys
 import time
@@ -302,60 +301,41 @@ class Recorder:
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
+    from drillarm_msgs_py.node_support import ParameterError, run_node
     from rclpy.parameter import Parameter
-    from rclpy.signals import SignalHandlerOptions
-    from rclpy.task import Future
 
-    # Own SIGINT/SIGTERM handling: the handler only sets a flag, checked between bounded spin
-    # slices. (rclpy's handlers raise KeyboardInterrupt, which can be swallowed when it fires
-    # inside a callback, and a background job of a non-interactive shell inherits SIGINT as
-    # ignored; with these handlers both signals always finalise the bag.)
-    stop = []
+    state: dict[str, Recorder] = {}
 
-    def on_signal(signum, _frame):
-        stop.append(signum)
-
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    node = rclpy.create_node("recorder_node")
-    rec = None
-    try:
+    def make_node():
+        node = rclpy.create_node("recorder_node")
         # The recorder needs no ROS clock; a sim-time /clock subscription would only cost CPU.
         node.set_parameters([Parameter("use_sim_time", value=False)])
         try:
-            params = _declare_params(node)
-            rec = Recorder(node, params)
+            state["rec"] = Recorder(node, _declare_params(node))
         except (ValueError, FileExistsError) as exc:
-            node.get_logger().error(str(exc))
-            return 2
-        executor = EventsExecutor()
-        executor.add_node(node)
-        # rclpy 7.1.6: EventsExecutor.spin() without a timeout busy-waits and ignores shutdown;
-        # spin in bounded slices instead.
-        never = Future()
-        try:
-            while not stop and rclpy.ok():
-                executor.spin_until_future_complete(never, timeout_sec=0.2)
-            # drain: what the publishers have delivered (and got acknowledged) may still wait in the
-            # reader queues; record until nothing comes for DRAIN_IDLE_S (at most DRAIN_MAX_S; a
-            # second signal stops at once)
-            end = time.monotonic() + DRAIN_MAX_S
-            last = -1
-            while len(stop) < 2 and rclpy.ok() and time.monotonic() < end and rec.bag.message_count != last:
-                last = rec.bag.message_count
-                executor.spin_until_future_complete(never, timeout_sec=DRAIN_IDLE_S)
-        except ExternalShutdownException:
-            pass
-    finally:
-        if rec is not None:
-            rec.close()
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+            node.destroy_node()
+            raise ParameterError(str(exc)) from exc
+        return node
+
+    def drain(spin, signals: list[int]) -> None:
+        # what the publishers have delivered (and got acknowledged) may still wait in the reader
+        # queues: record until nothing comes for DRAIN_IDLE_S (at most DRAIN_MAX_S; a second
+        # signal stops at once)
+        rec = state["rec"]
+        end = time.monotonic() + DRAIN_MAX_S
+        last = -1
+        while len(signals) < 2 and time.monotonic() < end and rec.bag.message_count != last:
+            last = rec.bag.message_count
+            spin(DRAIN_IDLE_S)
+
+    def close() -> None:
+        if "rec" in state:
+            state["rec"].close()  # MCAP summary and metadata.yaml, also after an error
+
+    # SIGINT/SIGTERM only set a flag checked between spin slices (run_node), so both always
+    # finalise the bag: rclpy's own handlers raise KeyboardInterrupt, which can be swallowed
+    # inside a callback, and a background job of a non-interactive shell ignores SIGINT.
+    return run_node(make_node, "recorder_node", argv, after_stop=drain, cleanup=close)
 
 
 if __name__ == "__main__":

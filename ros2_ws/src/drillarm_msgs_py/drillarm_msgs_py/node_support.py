@@ -35,16 +35,23 @@ def integer_range(lo: int, hi: int) -> list[IntegerRange]:
     return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
-def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None) -> int:
+def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None, *,
+             after_stop: Callable[[Callable[[float], None], list[int]], None] | None = None,
+             cleanup: Callable[[], None] | None = None) -> int:
     """Initialise rclpy, build the node, spin it until it is ``done`` or stopped; the exit code.
 
     ``make_node`` raises ``ParameterError`` for an invalid parameter (logged as fatal, exit
     ``EXIT_INVALID_PARAMETERS``). The node may have a ``done`` flag (its run is over) and an
-    ``exit_code`` (returned; 0 if it has none).
+    ``exit_code`` (returned; 0 if it has none). ``after_stop(spin, signals)`` runs once the
+    loop has ended (e.g. the recorder drains its queues): ``spin(timeout_s)`` spins one slice,
+    ``signals`` lists the stop signals received so far (a second one should cut it short).
+    ``cleanup()`` runs last, also after an error (e.g. the recorder finalises its bag).
     """
     import rclpy
+    from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
 
     stop: list[int] = []
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -60,14 +67,24 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
             return EXIT_INVALID_PARAMETERS
         ex = EventsExecutor()
         ex.add_node(node)
-        # spin_once slices: EventsExecutor.spin() of rclpy 7.1.6 neither runs callbacks nor stops on SIGINT
+        never = Future()
+
+        def spin(timeout_s: float) -> None:
+            ex.spin_until_future_complete(never, timeout_sec=timeout_s)
+
+        # Bounded slices that loop in C++ (EventsExecutor.spin() of rclpy 7.1.6 neither runs
+        # callbacks nor stops on SIGINT; spin_once costs a Python round trip per callback).
         while rclpy.ok() and not getattr(node, "done", False) and not stop:
-            ex.spin_once(timeout_sec=SPIN_SLICE_S)
+            spin(SPIN_SLICE_S)
+        if after_stop is not None and rclpy.ok():
+            after_stop(spin, stop)
         code = int(getattr(node, "exit_code", 0))
         ex.shutdown()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if cleanup is not None:
+            cleanup()
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
