@@ -1,0 +1,55 @@
+#!/usr/bin/env python3
+"""SPEC 6 metrics of every shipped configuration on the 40 s paper scenarios (offline simulator).
+
+    source scripts/bootstrap.sh && python scripts/validation_table.py [--out docs/tuning]
+
+Writes ``validation.md`` (one table per scenario) and ``validation.json``
+(``"<scenario>/<config>"`` -> status and metrics, SI units) into ``--out``; prints the markdown.
+The runs are deterministic, so the files change only when a controller, the plant or a
+scenario does.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from drillarm_control.simulate import simulate
+
+CONFIGS = ("pltv_mpc", "pltv_mpc_paper", "ltv_mpc", "pltv_mpc_nofric", "pid", "pid_tuned", "adrc",
+           "adrc_tuned")
+SCENARIOS = (("paper_slew", "slew", "rad"), ("paper_pitch", "pitch", "m"))
+KEYS = ("MEAE", "SDAE", "ITAE", "IAE", "max_abs_error", "final_abs_error", "rms_current_A", "peak_current_A")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=None,
+                    help="folder for validation.md / validation.json (default: print only)")
+    args = ap.parse_args(argv)
+    rows: dict[str, dict] = {}
+    lines: list[str] = []
+    for scenario, axis, unit in SCENARIOS:
+        lines += [f"### {scenario} ({axis}; errors in {unit}; ITAE = int t|e| dt in {unit} s^2, "
+                  f"IAE = int |e| dt in {unit} s)", "",
+                  "| config | status | MEAE | SDAE | ITAE | IAE | max abs e | RMS u mA | peak u mA |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for cfg in CONFIGS:
+            tr = simulate(scenario, cfg).axes[axis]
+            m = {k: float(tr.metrics[k]) for k in KEYS}
+            rows[f"{scenario}/{cfg}"] = {"status": tr.status, **m}
+            lines.append(f"| {cfg} | {tr.status} | {m['MEAE']:.3e} | {m['SDAE']:.3e} | {m['ITAE']:.3e} | "
+                         f"{m['IAE']:.3e} | {m['max_abs_error']:.3e} | {m['rms_current_A'] * 1e3:.2f} | "
+                         f"{m['peak_current_A'] * 1e3:.2f} |")
+        lines.append("")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        out = Path(args.out)
+        (out / "validation.md").write_text(text)
+        (out / "validation.json").write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
