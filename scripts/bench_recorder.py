@@ -10,7 +10,7 @@ CDR messages (raw publish, stamps patched per period) paced against the wall clo
 recorder gets SIGINT; received counts come from the bag's metadata.yaml, gaps from the
 recorder's own report. "Drops" = sent - recorded. The recorder's CPU share (psutil) is shown.
 
-Python callbacks are the recorder's cost; the publisher is raw and cheap, but both share the
+The recorder polls its reader queues (recorder_node); the publisher is raw and cheap, but both share the
 machine's cores with everything else running, so the figure is for this machine and load.
 """
 from __future__ import annotations

@@ -6,17 +6,26 @@
 Subscribes to ``drillarm_msgs_py.topics.all_topics(axes)`` (the per-axis topics, ``/clock``
 and ``/diagnostics``) with the contract's QoS (``drillarm_msgs_py.qos.for_kind``; only the
 reader queue is deeper, ``history_depth``, see ``reader_qos``) as *raw* subscriptions: the
-serialized CDR bytes go into the bag as received. Per message the only Python work is one
-``time.time_ns()``, a peek at the 8-byte stamp that every drillarm type starts with
-(``header.stamp`` / ``clock``, right after the 4-byte CDR encapsulation header) and the
-append to the current MCAP chunk.
+serialized CDR bytes go into the bag as received. The subscriptions are *polled*: they live
+on a helper node ``<node name>_io`` that no executor spins, and a steady timer takes every
+queued message of every topic each ``poll_period_s`` (the DDS reader queues hold them
+meanwhile). That costs one Python call per message instead of an executor dispatch and a
+wake-up of the Python thread per message, so the recorder keeps up with a lockstep run
+instead of draining a backlog at its end. Per message the only Python work is the take, a
+peek at the 8-byte stamp that every drillarm type starts with (``header.stamp`` /
+``clock``, right after the 4-byte CDR encapsulation header) and the append to the current
+MCAP chunk.
 
 Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
-- ``log_time`` = wall-clock receive time (ns since the Unix epoch, taken when the executor
-  hands the message to Python); ``publish_time`` = the message's own stamp (sample time; sim
-  time in lockstep). The recorder ignores ``use_sim_time`` (forced False): it needs no clock.
+- ``log_time`` = the middleware's receive time of the message (``received_timestamp``, ns
+  since the Unix epoch, system clock; the poll does not delay it); ``publish_time`` = the
+  message's own stamp (sample time; sim time in lockstep). Within a chunk the messages of one
+  poll are written topic by topic, so log times are ordered per topic, not across topics
+  (MCAP readers order by log time). The recorder ignores ``use_sim_time`` (forced False): it
+  needs no clock.
 - Chunks of ``chunk_size_kib`` and a flush every ``flush_period_s`` of wall time: a SIGKILL
-  loses at most that much.
+  loses at most that much (plus what waited in the reader queues for the next poll, at most
+  ``poll_period_s``).
 - SIGINT / SIGTERM: the messages still queued are recorded (until ``DRAIN_IDLE_S`` without
   any, at most ``DRAIN_MAX_S``; a second signal stops at once), then the bag is finalised
   (MCAP summary, ``metadata.yaml``) and the node exits 0.
@@ -89,6 +98,9 @@ class RecorderParams:
     """MCAP chunk compression: none | zstd | lz4."""
     history_depth: int = 10000
     """Depth of the recorder's reader queues, messages per topic (see ``reader_qos``)."""
+    poll_period_s: float = 0.005
+    """Wall-clock period in s of taking the queued messages (at most history_depth per topic
+    may arrive in between)."""
 
     def validate(self) -> None:
         for a in self.axes:
@@ -97,8 +109,10 @@ class RecorderParams:
             raise ValueError("axes is empty: nothing to record")
         if self.period_s < 0:
             raise ValueError(f"period_s must be >= 0, got {self.period_s}")
-        if self.chunk_size_kib <= 0 or self.flush_period_s <= 0 or self.diagnostics_period_s <= 0:
-            raise ValueError("chunk_size_kib, flush_period_s and diagnostics_period_s must be positive")
+        if (self.chunk_size_kib <= 0 or self.flush_period_s <= 0 or self.diagnostics_period_s <= 0
+                or not self.poll_period_s > 0):
+            raise ValueError("chunk_size_kib, flush_period_s, diagnostics_period_s and poll_period_s must be "
+                             "positive")
         if self.history_depth < 1:
             raise ValueError(f"history_depth must be >= 1, got {self.history_depth}")
         if "/" in self.name or self.name in (".", ".."):
@@ -174,12 +188,11 @@ def reader_qos(contract, depth: int):
 
 
 def make_callback(write, channel_id: int, st: TopicStats):
-    """The raw-subscription callback of one topic: receive time, stamp peek, append, count."""
-    now = time.time_ns
+    """The per-message step of one topic: stamp peek, append, count. ``on_message(data, t)``
+    with ``t`` the receive time (ns since the Unix epoch)."""
     periodic = st.periodic
 
-    def on_message(data: bytes) -> None:
-        t = now()
+    def on_message(data: bytes, t: int) -> None:
         try:
             sec, nsec = (_STAMP_LE if data[1] else _STAMP_BE)(data, 4)
             stamp = sec * NS + nsec
@@ -204,6 +217,10 @@ def make_callback(write, channel_id: int, st: TopicStats):
     return on_message
 
 
+def _unused_callback(_data: bytes) -> None:
+    """rclpy needs a callback per subscription; the polled ones never run theirs."""
+
+
 def _declare_params(node) -> RecorderParams:
     d = RecorderParams()
     vals = {}
@@ -220,6 +237,7 @@ class Recorder:
     """Subscriptions, bag and bookkeeping of recorder_node (owns no executor)."""
 
     def __init__(self, node, params: RecorderParams) -> None:
+        import rclpy
         from rclpy.clock import Clock, ClockType
 
         self.node = node
@@ -234,24 +252,45 @@ class Recorder:
         self.bag.add_metadata("drillarm", self.custom)
         self.period_ns = int(round(params.period_s * NS))
         self.stats = RecorderStats()
+        # the polled subscriptions: on a node no executor spins (see the module docstring)
+        self.io_node = rclpy.create_node(f"{node.get_name()}_io", namespace=node.get_namespace(),
+                                         context=node.context, start_parameter_services=False,
+                                         enable_rosout=False)
         self.subs = []
+        self._readers = []
         for name in topics.all_topics(params.axes):
             kind = types.kind_of(name)
             profile = qos.for_kind(kind)  # what the publishers offer (contract), recorded in the bag
             cid = self.bag.add_topic(name, types.TYPE_NAMES[kind], [profile])
             st = TopicStats(name, periodic=kind != "diagnostics")
             self.stats.topics[name] = st
-            self.subs.append(node.create_subscription(types.MESSAGE_TYPES[kind], name,
-                                                      make_callback(self.bag.write, cid, st),
-                                                      reader_qos(profile, params.history_depth), raw=True))
+            sub = self.io_node.create_subscription(types.MESSAGE_TYPES[kind], name, _unused_callback,
+                                                   reader_qos(profile, params.history_depth), raw=True)
+            self.subs.append(sub)
+            self._readers.append((sub.handle, sub.msg_type, make_callback(self.bag.write, cid, st)))
         self.diag_pub = node.create_publisher(types.MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.t0 = time.monotonic()
         self._last_diag = (self.t0, 0)
-        self.timers = [node.create_timer(params.flush_period_s, self.bag.flush, clock=steady),
+        self.timers = [node.create_timer(params.poll_period_s, self.poll, clock=steady),
+                       node.create_timer(params.flush_period_s, self.bag.flush, clock=steady),
                        node.create_timer(params.diagnostics_period_s, self.publish_diagnostics, clock=steady)]
         self.log.info(f"recording {len(self.subs)} topics to {self.bag_dir}")
+
+    def poll(self) -> int:
+        """Record every message queued on every topic; returns how many."""
+        n = 0
+        if self.bag.closed:
+            return 0
+        for handle, msg_type, on_message in self._readers:
+            with handle:
+                take = handle.take_message
+                while (got := take(msg_type, True)) is not None:
+                    data, info = got
+                    on_message(data, info["received_timestamp"] or time.time_ns())  # 0: rmw gave none
+                    n += 1
+        return n
 
     def status(self) -> tuple[str, str, dict[str, object]]:
         n, gaps, late = self.stats.totals(self.period_ns)
@@ -289,7 +328,15 @@ class Recorder:
     def close(self) -> None:
         if self.bag.closed:
             return
+        try:
+            self.poll()  # what came after the last timer tick
+        except Exception as exc:  # noqa: BLE001 - whatever the middleware says, the bag gets finalised
+            self.log.warning(f"last poll failed ({exc}); finalising the bag with what was recorded")
         self.bag.close()
+        try:
+            self.io_node.destroy_node()
+        except Exception:  # noqa: BLE001 - the context may be gone already; nothing is left to lose
+            pass
         _, gaps, late = self.stats.totals(self.period_ns)
         flag = " (GAPS/LATE MESSAGES)" if gaps or late else ""
         text = f"bag finalised{flag}\n{self.report()}"
