@@ -155,14 +155,14 @@ def _replay(path: str, axis: str, at: list[int], workers: int, order: str, json_
             ok = (got == want) | ((got > bnd) & (want > bnd))
             mismatches += int(np.count_nonzero(~ok))
             stopped[k] = int(np.count_nonzero(got != want))
-            print(f"iteration {k}: {walls[k]:.1f} s for {n} particles ({stopped[k]} stopped at the bound)",
-                  flush=True)
+            print(f"iteration {k}: {walls[k]:.1f} s for {n} particles ({stopped[k]} costs differ from the "
+                  "record: stopped at the bound at another point)", flush=True)
     ks = np.arange(1, total_iters + 1)
     interp = np.interp(ks, np.array(at, dtype=float), np.array([walls[k] for k in at]))
     est = float(interp.sum())
     out = {"record": path, "axis": axis, "order": list(obj.order), "scenarios": info["scenarios"],
            "workers": workers, "cores": os.cpu_count(), "swarm": n, "iterations": total_iters,
-           "measured_iteration_wall_s": walls, "stopped_at_bound": stopped,
+           "measured_iteration_wall_s": walls, "differ_from_record": stopped,
            "interpolated_wall_s": est, "record_mismatches": mismatches, "load_average": os.getloadavg()}
     print(f"{axis}: case order {[info['scenarios'][i] for i in obj.order]}, {workers} workers, "
           f"load average {os.getloadavg()[0]:.2f}")
