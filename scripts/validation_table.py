@@ -46,6 +46,7 @@ def main(argv: list[str] | None = None) -> int:
     print(text)
     if args.out:
         out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
         (out / "validation.md").write_text(text)
         (out / "validation.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0

@@ -277,7 +277,7 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
                                           qos.for_kind(types.kind_of(tp)))
                 for tp in topics.all_topics(("slew",))}
         deadline = time.monotonic() + 30
-        while not all(any(i.node_name == "recorder_e2e" for i in node.get_subscriptions_info_by_topic(tp))
+        while not all(any(i.node_name == "recorder_e2e_io" for i in node.get_subscriptions_info_by_topic(tp))
                       for tp in pubs):
             assert time.monotonic() < deadline, rec.output()
             time.sleep(0.05)

@@ -28,7 +28,8 @@ def _digest(folder) -> dict[str, str]:
 
 
 def test_recorder_killed_and_restarted(tmp_path, ros_domain):
-    scn = write_scenario(tmp_path, duration_s=8.0)
+    # 12 s: the restarted recorders must still see > 1 s of the run when their start-up is slow (loaded CI)
+    scn = write_scenario(tmp_path, duration_s=12.0)
     run = Run(ros_domain, tmp_path, scn, mode="realtime")
     try:
         rec = run.start_recorder(name="bag")
@@ -73,6 +74,7 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
     for b in new:
         assert (b / "metadata.yaml").is_file() and baglib.is_finished(baglib.mcap_files(b)[0])
         nd = load(b)
+        assert "slew" in nd.axes, f"{b.name}: a restarted recorder holds no slew data ({nd.message_counts})"
         gt = nd.axes["slew"].stamp_ns
         assert gt.size > 1000 and gt[0] > kill_ns, "a restarted recorder holds no data after the kill"
         figs.setdefault("restarted_bags", []).append({"bag": b.name,

@@ -86,11 +86,11 @@ def pubgraph(domain):
 
 
 def wait_matched(node, rec: RecorderProcess, timeout: float = 20.0) -> None:
-    """Until this recorder (by node name) subscribes to every topic, plus a settle time for
+    """Until this recorder (its ``<name>_io`` node) subscribes to every topic, plus a settle time for
     the DDS endpoint matching that follows graph discovery."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if all(any(i.node_name == rec.node_name for i in node.get_subscriptions_info_by_topic(t))
+        if all(any(i.node_name == rec.node_name + "_io" for i in node.get_subscriptions_info_by_topic(t))
                for t in topics.all_topics(AXES)):
             time.sleep(0.5)
             return
@@ -368,7 +368,8 @@ def test_subscriptions_use_the_contract_qos(pubgraph, domain, tmp_path):
         deadline = time.monotonic() + 20
         infos = {}
         while time.monotonic() < deadline:
-            infos = {t: [i for i in node.get_subscriptions_info_by_topic(t) if i.node_name == rec.node_name]
+            infos = {t: [i for i in node.get_subscriptions_info_by_topic(t)
+                         if i.node_name == rec.node_name + "_io"]  # the polled subscriptions' node
                      for t in topics.all_topics(AXES)}
             if all(infos.values()):
                 break

@@ -28,7 +28,9 @@ moves it (its reference per the scenario file; for a bag naming no known scenari
 recorded reference: ``max r > min r``); others are left out of scores.json (named in
 report.md).
 
-Latency (report only; needs the recorder's receive times), over the samples answered (the
+Latency (report only; needs the recorder's receive times: the bag's log_time, the time the
+middleware at the recorder received the message, not when Python took it), over the samples
+answered (the
 first command stamped with a sensor sample's stamp; repeated commands are left out):
 ``turnaround`` = receive time of the command minus receive time of the sensor sample it
 answers (both taken by the recorder, so one clock: controller reaction as seen on the graph,

@@ -253,9 +253,14 @@ class Recorder:
         self.period_ns = int(round(params.period_s * NS))
         self.stats = RecorderStats()
         # the polled subscriptions: on a node no executor spins (see the module docstring)
-        self.io_node = rclpy.create_node(f"{node.get_name()}_io", namespace=node.get_namespace(),
-                                         context=node.context, start_parameter_services=False,
-                                         enable_rosout=False)
+        # Local arguments win over the process-wide ones: a launcher's global "-r __node:=..."
+        # would otherwise give the helper the main node's name, and "-p use_sim_time:=true" a
+        # /clock subscription; global topic remappings still apply to its subscriptions.
+        io_name = f"{node.get_name()}_io"
+        self.io_node = rclpy.create_node(io_name, namespace=node.get_namespace(), context=node.context,
+                                         cli_args=["--ros-args", "-r", f"__node:={io_name}",
+                                                   "-p", "use_sim_time:=false"],
+                                         start_parameter_services=False, enable_rosout=False)
         self.subs = []
         self._readers = []
         for name in topics.all_topics(params.axes):

@@ -430,7 +430,7 @@ class ClosedLoopObjective:
 
 
 def evaluation_order(scenarios) -> tuple[int, ...]:
-    """Order in which :class:`CaseSumObjective` runs its cases when a bound is given.
+    """Order in which :class:`CaseSumObjective` runs its cases (it matters only under a bound).
 
     Off-nominal cases first (a scenario with ``plant`` or ``sensors`` overrides, the field
     cases), then the others as listed. Why: on the field case a poor particle fails (a

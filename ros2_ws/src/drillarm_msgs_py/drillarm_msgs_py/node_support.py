@@ -84,7 +84,11 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         pass
     finally:
         if cleanup is not None:
-            cleanup()
+            try:
+                cleanup()
+            except Exception as exc:  # noqa: BLE001 - report it, and still tear the node down
+                rclpy.logging.get_logger(name).error(f"cleanup failed: {type(exc).__name__}: {exc}")
+                code = code or 1
         if node is not None:
             node.destroy_node()
         if rclpy.ok():
