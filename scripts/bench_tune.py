@@ -157,6 +157,9 @@ def _replay(path: str, axis: str, at: list[int], workers: int, order: str, json_
             stopped[k] = int(np.count_nonzero(got != want))
             print(f"iteration {k}: {walls[k]:.1f} s for {n} particles ({stopped[k]} costs differ from the "
                   "record: stopped at the bound at another point)", flush=True)
+    if at[0] != 1:
+        print(f"note: iteration 1 (no early stop) not re-run; iterations 1..{at[0]} counted at iteration "
+              f"{at[0]}'s wall", flush=True)
     ks = np.arange(1, total_iters + 1)
     interp = np.interp(ks, np.array(at, dtype=float), np.array([walls[k] for k in at]))
     est = float(interp.sum())

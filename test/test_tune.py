@@ -166,6 +166,8 @@ def test_bad_objective_settings_rejected(slew_objective):
 
     with pytest.raises(ValueError, match="share"):
         CaseSumObjective((obj.cases[0], replace(obj.cases[1], weights=(1.0, 0.0, 0.0))))
+    with pytest.raises(ValueError, match="penalty"):
+        CaseSumObjective((obj.cases[0], replace(obj.cases[1], penalty=5.0)))
     with pytest.raises(ValueError, match="has no 'pitch' axis"):
         make_objective("pitch", "ltv_mpc", scenarios=["step_pitch", "tune_slew"])
 

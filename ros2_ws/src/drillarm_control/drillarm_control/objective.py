@@ -473,10 +473,12 @@ class CaseSumObjective:
     def __post_init__(self) -> None:
         if not self.cases:
             raise ValueError("CaseSumObjective needs at least one case")
-        first = self.cases[0]
+        def shared(c: ClosedLoopObjective) -> tuple:
+            return c.axis, c.kind, c.base, c.weights, c.penalty
+
         for c in self.cases[1:]:
-            if (c.axis, c.kind, c.base, c.weights) != (first.axis, first.kind, first.base, first.weights):
-                raise ValueError("all tuning cases must share axis, kind, base and weights")
+            if shared(c) != shared(self.cases[0]):
+                raise ValueError("all tuning cases must share axis, kind, base, weights and penalty")
         if self.order is None:
             object.__setattr__(self, "order", evaluation_order(self.scenarios))
         elif sorted(self.order) != list(range(len(self.cases))):
