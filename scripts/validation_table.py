@@ -14,12 +14,11 @@ import argparse
 import json
 from pathlib import Path
 
-from drillarm_control.simulate import simulate
+from drillarm_control.tune import VALIDATION_KEYS, validate
 
 CONFIGS = ("pltv_mpc", "pltv_mpc_paper", "ltv_mpc", "pltv_mpc_nofric", "pid", "pid_tuned", "adrc",
            "adrc_tuned")
 SCENARIOS = (("paper_slew", "slew", "rad"), ("paper_pitch", "pitch", "m"))
-KEYS = ("MEAE", "SDAE", "ITAE", "IAE", "max_abs_error", "final_abs_error", "rms_current_A", "peak_current_A")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -35,10 +34,9 @@ def main(argv: list[str] | None = None) -> int:
                   "| config | status | MEAE | SDAE | ITAE | IAE | max abs e | RMS u mA | peak u mA |",
                   "|---|---|---|---|---|---|---|---|---|"]
         for cfg in CONFIGS:
-            tr = simulate(scenario, cfg).axes[axis]
-            m = {k: float(tr.metrics[k]) for k in KEYS}
-            rows[f"{scenario}/{cfg}"] = {"status": tr.status, **m}
-            lines.append(f"| {cfg} | {tr.status} | {m['MEAE']:.3e} | {m['SDAE']:.3e} | {m['ITAE']:.3e} | "
+            m = validate(axis, cfg, scenario)  # the tuner's own validation run (offline simulator)
+            rows[f"{scenario}/{cfg}"] = {"status": m["status"], **{k: float(m[k]) for k in VALIDATION_KEYS}}
+            lines.append(f"| {cfg} | {m['status']} | {m['MEAE']:.3e} | {m['SDAE']:.3e} | {m['ITAE']:.3e} | "
                          f"{m['IAE']:.3e} | {m['max_abs_error']:.3e} | {m['rms_current_A'] * 1e3:.2f} | "
                          f"{m['peak_current_A'] * 1e3:.2f} |")
         lines.append("")

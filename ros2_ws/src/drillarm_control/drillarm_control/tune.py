@@ -58,8 +58,9 @@ CONTROLLERS: dict[str, tuple[str, str]] = {"mpc": ("ltv_mpc", "pltv_mpc"), "pid"
 #: The paper's optimum (SPEC 4.2), put into the initial swarm of every MPC tuning next to the base.
 PAPER_OPTIMUM: dict[str, Any] = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}
 
-_VALIDATION_KEYS = ("MEAE", "SDAE", "ITAE", "IAE", "max_abs_error", "final_abs_error", "rms_current_A",
-                    "peak_current_A")
+#: SPEC 6 metrics of a validation row (tune records, docs/tuning/validation.*).
+VALIDATION_KEYS = ("MEAE", "SDAE", "ITAE", "IAE", "max_abs_error", "final_abs_error", "rms_current_A",
+                   "peak_current_A")
 
 
 def parse_ranges(items: list[str] | None) -> dict[str, tuple[float, float]]:
@@ -105,7 +106,7 @@ def validate(axis: str, config: ControllerConfig, scenario: str | None = None) -
 
     res = simulate(scenario or VALIDATION_SCENARIO[axis], config, axes=(axis,))
     tr = res.axes[axis]
-    out = {k: tr.metrics[k] for k in _VALIDATION_KEYS}
+    out = {k: tr.metrics[k] for k in VALIDATION_KEYS}
     out.update({"status": tr.status, "fallbacks": tr.fallbacks, "scenario": res.scenario})
     return out
 
