@@ -261,7 +261,6 @@ class Recorder:
                                          cli_args=["--ros-args", "-r", f"__node:={io_name}",
                                                    "-p", "use_sim_time:=false"],
                                          start_parameter_services=False, enable_rosout=False)
-        self.subs = []
         self._readers = []
         for name in topics.all_topics(params.axes):
             kind = types.kind_of(name)
@@ -271,7 +270,6 @@ class Recorder:
             self.stats.topics[name] = st
             sub = self.io_node.create_subscription(types.MESSAGE_TYPES[kind], name, _unused_callback,
                                                    reader_qos(profile, params.history_depth), raw=True)
-            self.subs.append(sub)
             self._readers.append((sub.handle, sub.msg_type, make_callback(self.bag.write, cid, st)))
         self.diag_pub = node.create_publisher(types.MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
@@ -281,21 +279,18 @@ class Recorder:
         self.timers = [node.create_timer(params.poll_period_s, self.poll, clock=steady),
                        node.create_timer(params.flush_period_s, self.bag.flush, clock=steady),
                        node.create_timer(params.diagnostics_period_s, self.publish_diagnostics, clock=steady)]
-        self.log.info(f"recording {len(self.subs)} topics to {self.bag_dir}")
+        self.log.info(f"recording {len(self._readers)} topics to {self.bag_dir}")
 
-    def poll(self) -> int:
-        """Record every message queued on every topic; returns how many."""
-        n = 0
+    def poll(self) -> None:
+        """Record every message queued on every topic."""
         if self.bag.closed:
-            return 0
+            return
         for handle, msg_type, on_message in self._readers:
             with handle:
                 take = handle.take_message
                 while (got := take(msg_type, True)) is not None:
                     data, info = got
                     on_message(data, info["received_timestamp"] or time.time_ns())  # 0: rmw gave none
-                    n += 1
-        return n
 
     def status(self) -> tuple[str, str, dict[str, object]]:
         n, gaps, late = self.stats.totals(self.period_ns)
