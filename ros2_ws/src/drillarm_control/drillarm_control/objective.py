@@ -443,12 +443,8 @@ def evaluation_order(scenarios) -> tuple[int, ...]:
     from drillarm_plant.scenarios import load_scenario
 
     names = list(scenarios)
-    field_first = [i for i, n in enumerate(names) if _off_nominal(load_scenario(n))]
-    return tuple(field_first + [i for i in range(len(names)) if i not in field_first])
-
-
-def _off_nominal(sc) -> bool:
-    return bool(sc.plant) or bool(sc.sensors)
+    off_nominal = [i for i, n in enumerate(names) if (sc := load_scenario(n)).plant or sc.sensors]
+    return tuple(off_nominal + [i for i in range(len(names)) if i not in off_nominal])
 
 
 @dataclass(frozen=True)
