@@ -7,6 +7,15 @@
 - ``start_node``: starts a node subprocess on that domain (``ros2 run`` semantics) and
   stops it (SIGINT, then SIGKILL) at teardown; its log lands in the test's tmp_path and is
   printed when the test fails.
+
+Markers (``./test.sh -m "not graph"`` runs the pure-core tests alone, in about a minute):
+
+- ``graph``: starts ROS 2 nodes over real DDS. Added here to every test that uses the graph
+  fixtures, so a new graph test cannot miss it; modules that lease a domain themselves mark it.
+- ``realtime``: runs nodes against the wall clock (parametrised ``realtime`` ids are marked
+  here). Such a test asserts safety, recovery and bounded error only (docs/SPEC.md 9.2):
+  tracking quality that depends on the scheduler is measured by the benchmarks.
+- ``slow``: longer than about 30 s on the 2-core machine.
 """
 from __future__ import annotations
 
@@ -17,6 +26,29 @@ import rosgraph
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("MPLBACKEND", "Agg")
+
+MARKERS = {
+    "graph": "starts ROS 2 nodes over real DDS (deselect with -m 'not graph')",
+    "realtime": "runs nodes on the wall clock; asserts safety, recovery and bounded error only",
+    "slow": "takes longer than about 30 s on the 2-core machine",
+}
+GRAPH_FIXTURES = {"ros_domain", "graph", "start_node"}
+
+
+def pytest_configure(config):
+    for name, text in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {text}")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.graph)
+        callspec = getattr(item, "callspec", None)
+        if "realtime" in item.name or (callspec is not None and "realtime" in callspec.params.values()):
+            item.add_marker(pytest.mark.realtime)
+        if item.get_closest_marker("realtime") is not None and item.get_closest_marker("graph") is None:
+            item.add_marker(pytest.mark.graph)
 
 
 @pytest.hookimpl(tryfirst=True, hookwrapper=True)

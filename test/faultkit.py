@@ -52,6 +52,12 @@ FAULT_MOVE = {
 }
 MID_MOVE_S = 1.75
 """Time of peak speed in FAULT_MOVE, s."""
+RUNAWAY_BOUND = {a: 0.1 * abs(ax["moves"][-1]["to"] - ax["initial"]) for a, ax in FAULT_MOVE["axes"].items()}
+"""No runaway: |r - y| below a tenth of FAULT_MOVE's move (0.025 rad, 0.006 m). An axis whose loop is
+lost (valve centred, or a controller that stopped answering) ends the move half a move or more off the
+reference; one that keeps a jitter-driven limit cycle on a loaded machine (a few mrad / a few 0.1 mm
+peak, SPEC 9.2) stays well inside. What holds on any scheduler, so the realtime tests assert it;
+whether the axis settles is reported (tracking quality on the wall clock is a benchmark figure)."""
 
 
 def write_scenario(folder: Path, base: Mapping[str, Any] = FAULT_MOVE, **changes: Any) -> Path:

@@ -22,7 +22,7 @@ from drillarm_bringup.launcher import LaunchError, RunSpec, run_graph
 from drillarm_control.configs import list_configs
 from faultkit import U_MAX, record_figure
 
-pytestmark = pytest.mark.timeout(1200)
+pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph, pytest.mark.slow]
 
 DURATION_S = float(os.environ.get("DRILLARM_FAULT_BOLT_S", "8"))
 CONTROLLERS = [c for c in ("pltv_mpc", "pltv_mpc_paper", "pid", "adrc", "pid_tuned", "adrc_tuned")

@@ -37,7 +37,7 @@ from faultkit import (
 )
 from rosbags.rosbag2 import Reader as RosbagsReader
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.timeout(600), pytest.mark.graph]
 
 WATCHDOG_S = 0.05          # plant default watchdog_timeout_s (realtime)
 LOCKSTEP_TIMEOUT_S = 1.0   # plant default lockstep_timeout_s

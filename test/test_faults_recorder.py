@@ -18,7 +18,7 @@ import pytest
 from drillarm_bringup import bag as baglib
 from faultkit import Run, load, record_figure, write_scenario
 
-pytestmark = pytest.mark.timeout(600)
+pytestmark = [pytest.mark.timeout(600), pytest.mark.realtime]
 
 FLUSH_S = 1.0  # recorder default flush_period_s
 

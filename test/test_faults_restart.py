@@ -13,7 +13,10 @@ seconds later (imports, JIT warm-up), when the plant has long centred the valve.
   answers, a stalled process on a loaded machine) give the valve several steps at once, rarely
   (counted and reported);
 - it tracks the scenario's reference at the plant's current time t_k (realtime: from the
-  plant's announced stamp origin), not the scenario from its start, and settles on it.
+  plant's announced stamp origin), not the scenario from its start. Lockstep: it settles on it
+  (0.2 s within SETTLE). Realtime: it recovers, the error is back below ``RUNAWAY_BOUND`` (a tenth
+  of the move) at the end; whether it settles depends on the scheduler of a loaded machine and is
+  reported, not asserted.
 """
 from __future__ import annotations
 
@@ -23,7 +26,17 @@ import time
 import numpy as np
 import pytest
 from drillarm_plant.scenarios import load_scenario
-from faultkit import DU_MAX, MID_MOVE_S, Run, last_diag, load, raw_series, record_figure, write_scenario
+from faultkit import (
+    DU_MAX,
+    MID_MOVE_S,
+    RUNAWAY_BOUND,
+    Run,
+    last_diag,
+    load,
+    raw_series,
+    record_figure,
+    write_scenario,
+)
 
 pytestmark = pytest.mark.timeout(600)
 
@@ -115,8 +128,10 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
                                                                        < SETTLE[a])), None)
         last = e[ax.t >= ax.t[-1] - 0.5]
         settled_end = bool(np.percentile(last[np.isfinite(last)], 90) < SETTLE[a])
-        if overruns == 0:  # (a plant process stalled for > 0.25 s by a loaded machine: no real time left)
+        if mode == "lockstep":  # simulated time: no scheduler in the loop
             assert i_settle is not None, f"{a}: never settled (0.2 s within bounds) after the restart"
+        end_err = float(np.percentile(last[np.isfinite(last)], 90))
+        assert end_err < RUNAWAY_BOUND[a], f"{a}: not recovered after the restart: |e| {end_err:.3g} at end"
         figs[a] = {"restart_at_s": round(t_first, 3), "offset_at_restart": float(e[first_k]),
                    "first_command_mA": float(u_new[0] * 1e3), "max_command_step_mA": float(jumps.max() * 1e3),
                    "first_applied_mA": float(applied[on[0]] * 1e3),

@@ -29,23 +29,21 @@ answer, so ``use_sim_time`` is forced off and the node does not subscribe to ``/
 (rclpy's time source raises on a /clock message with a negative stamp, which would kill
 the node; a /clock that jumps has no way to reach the valve).
 
-Real time (``clock_mode: realtime``): a wall-clock timer at ``rate_hz`` paces the loop; a
-tick computes the command of an axis from its newest sensor sample (with the latest
-pressures) when that sample has not been answered yet. When none has come since the last
-answer, the valve keeps the last command (ZOH, the plant holds it) and the sample is
-answered the moment it arrives (``late_answers``; ``no_new_sample_ticks`` counts such
-ticks): at most one command per tick period and one answer per sample; stale input gives
-0 A every tick (stamped with the last sample) and an ERROR until fresh samples come. Samples
-that came and went between two answers count in ``skipped_samples``. The timer is
-phase-aligned to the sample arrivals (``ALIGN_MARGIN`` of a period after the mean arrival
-delay, measured as receipt system time - stamp), at the first samples and every
-``REALIGN_PERIOD_S``, so plant and controller timers do not beat. Reference
-time = sample stamp - ``stamp_origin_ns`` announced by the plant on /diagnostics (its t_k,
-also for a controller restarted in the middle of a run; until it is known no command goes
-out, and after ``ORIGIN_WAIT_S`` without it the stamp of the first sample seen is taken).
-Statistics start with the first sample: ``deadline_misses`` counts samples not answered
-within one period of their arrival (answered late or skipped); ``response_time_*`` is the
-time from the arrival of a sample to its command (p50/p99/max, s).
+Real time (``clock_mode: realtime``), ``realtime_trigger: arrival`` (default): each sample set
+(sensor and pressure of one stamp) is answered in the callback that completes it, so the command
+leaves one control step after the sample arrived (SPEC 9.1). A wall-clock tick every
+``STALE_CHECK_PERIOD_S`` catches stale input (0 A and an ERROR, every tick, stamped with the last
+sample, until fresh samples come) and a sensor sample whose pressure sample was lost (answered
+with the latest pressures after half a period). ``realtime_trigger: timer``: a phase-aligned
+wall-clock timer at ``rate_hz`` paces the loop instead (the design before the arrival trigger, kept
+for comparison; the protocol is in docs/SPEC.md 9.1). Reference time = sample stamp -
+``stamp_origin_ns`` announced by the plant on /diagnostics (its t_k, also for a controller
+restarted in the middle of a run; until it is known no command goes out, and after
+``ORIGIN_WAIT_S`` without it the stamp of the first sample seen is taken). Statistics start with
+the first sample: ``deadline_misses`` counts samples not answered within one period of their
+arrival (answered late or skipped: ``skipped_samples``); ``response_time_*`` is the time from the
+arrival of a sample to its command (p50/p99/max, s). The process runs with the ``realtime.*``
+settings (SCHED_FIFO, locked memory, frozen GC: drillarm_msgs_py.realtime).
 
 Bad input: a non-finite or implausible measurement (position beyond the axis range by more
 than ``POSITION_MARGIN`` of the range, a pressure outside ``PRESSURE_RANGE_PA``; counted in
@@ -68,7 +66,7 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.node_support import ParameterError, float_range, run_node
+from drillarm_msgs_py.node_support import ParameterError, declare_realtime, float_range, run_node
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.timing import DelayStats
 from rcl_interfaces.msg import (
@@ -85,6 +83,11 @@ from .model import build_model
 from .simulate import ReferenceTable
 
 CLOCK_MODES = ("lockstep", "realtime")
+TRIGGERS = ("arrival", "timer")
+"""Real time: what starts a control step (parameter realtime_trigger)."""
+STALE_CHECK_PERIOD_S = 0.002
+"""Real time, arrival trigger: period of the tick that catches stale input (0 A after stale_timeout_s) and
+sample sets whose pressure sample was lost, s."""
 DIAG_EVERY_STEPS = 100
 """Diagnostics in lockstep: every this many control steps."""
 DIAG_WALL_PERIOD_S = 0.1
@@ -192,7 +195,7 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
         if self.clock_mode == "realtime":
-            self._timer = self.create_timer(1.0 / self.rate_hz, self._tick, clock=self._steady)
+            self._timer = self.create_timer(self._tick_period_s(), self._tick, clock=self._steady)
         self.get_logger().info(
             f"controller {self.config.name} ({self.config.kind}) on {', '.join(self.axes)}, scenario "
             f"{self.scenario.name}, {self.clock_mode} at {self.rate_hz:g} Hz")
@@ -229,9 +232,14 @@ class ControllerNode(Node):
         self.axes = tuple(a for a in ("slew", "pitch") if a in self.scenario.axes)
         self.clock_mode = P("clock_mode", "lockstep", "lockstep (answer each sample of the sim-time plant) "
                             "or realtime (wall-clock timer at rate_hz)", choices=CLOCK_MODES)
+        self.realtime_settings = declare_realtime(self, self.clock_mode == "realtime")
         self.rate_hz = P("rate_hz", 1000.0, "control rate, Hz (Ts = 1/rate_hz; lockstep: must equal the "
                          "plant's 1/period_s)", read_only=False, frange=(1e-3, 1e5))
         self.period_ns = int(round(1e9 / self.rate_hz))
+        self.trigger = P("realtime_trigger", "arrival", "realtime: 'arrival' answers each sample set the "
+                         "moment it is complete (sensor and pressure of one stamp; a tick every "
+                         "STALE_CHECK_PERIOD_S checks for stale or incomplete input), 'timer' on a "
+                         "phase-aligned wall-clock timer at rate_hz (SPEC 9.1)", choices=TRIGGERS)
         self.wait_subs = P("wait_for_subscribers", 0, "subscribe to the samples only when each output topic "
                            "(valve_current, reference, estimate) has this many matched subscriptions (up to "
                            "READY_WAIT_S); launcher: 1, the recorder, so the plant, which waits for the "
@@ -357,7 +365,7 @@ class ControllerNode(Node):
             if self._timer is not None:
                 self._timer.cancel()
                 self.destroy_timer(self._timer)
-                self._timer = self.create_timer(1.0 / self.rate_hz, self._tick, clock=self._steady)
+                self._timer = self.create_timer(self._tick_period_s(), self._tick, clock=self._steady)
         return SetParametersResult(successful=True)
 
     # --- endpoints --------------------------------------------------------------------------
@@ -408,7 +416,7 @@ class ControllerNode(Node):
         ns = cv.stamp_to_ns(msg.header.stamp)
         ax.s_ns, ax.y, ax.s_wall = ns, cv.sensor_value(msg), time.monotonic()
         self._arrived(ax, ns)
-        if self._timer is not None:
+        if self._timer is not None and self.trigger == "timer":
             self._track_phase(ns)
 
     def _on_pressure(self, a: str, msg) -> None:
@@ -449,6 +457,9 @@ class ControllerNode(Node):
             ax.pending_ns, ax.pending_wall = ns, time.monotonic()
         if self.clock_mode == "lockstep" and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns:
             self._control(ax, ns, ax.y, ax.p1, ax.p2)
+        elif self.trigger == "arrival" and self.clock_mode == "realtime":
+            if ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and self._origin_ns is not None:
+                self._answer(ax)  # bad input is judged (0 A) and good input after it recovers, in _control
         elif ax.waiting and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and not ax.bad:
             ax.waiting = False  # real time: the tick found nothing new; this sample is answered now
             ax.late_answers += 1
@@ -583,7 +594,14 @@ class ControllerNode(Node):
                 ax.held += 1      # nothing new: the plant holds the last command
                 ax.waiting = True  # answer the sample when it arrives (_arrived)
                 continue
-            self._answer(ax)
+            if self.trigger == "arrival" and now - ax.s_wall < 0.5 / self.rate_hz:
+                continue  # its pressure sample is on the way: answered on arrival
+            self._answer(ax)  # (arrival: its pressure sample was lost; answered with the latest one)
+
+    def _tick_period_s(self) -> float:
+        """Real time: the timer period, s (arrival trigger: only stale and incomplete input to catch)."""
+        period = 1.0 / self.rate_hz
+        return period if self.trigger == "timer" else max(period, STALE_CHECK_PERIOD_S)
 
     def _answer(self, ax: _Axis) -> None:
         """Real time: the command for the newest sample of ``ax``, with the timing statistics."""

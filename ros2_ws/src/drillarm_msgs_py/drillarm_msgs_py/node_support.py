@@ -11,8 +11,11 @@ from __future__ import annotations
 
 import signal
 from collections.abc import Callable
+from dataclasses import fields
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
+
+from . import realtime
 
 EXIT_INVALID_PARAMETERS = 2
 """Process exit code of a node refused at start because of a parameter."""
@@ -35,6 +38,36 @@ def integer_range(lo: int, hi: int) -> list[IntegerRange]:
     return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
+def declare_realtime(node, active: bool) -> realtime.RealtimeSettings | None:
+    """Declare the ``realtime.*`` parameters of ``node`` (read-only, from RealtimeSettings' fields);
+    the settings to apply when ``active`` (clock_mode realtime), else None. ``run_node`` applies
+    the node's ``realtime_settings`` once the node is built."""
+    from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+    from rclpy.exceptions import ParameterException
+
+    values = {}
+    for f in fields(realtime.RealtimeSettings):
+        name = f"realtime.{f.name}"
+        d = ParameterDescriptor(name=name, description=f.metadata["description"], read_only=True)
+        if f.name == "priority":
+            d.integer_range = integer_range(*realtime.PRIORITY_RANGE)
+        try:
+            if f.name == "cpus":  # an empty list has no type of its own
+                d.type = ParameterType.PARAMETER_INTEGER_ARRAY
+                v = node.declare_parameter(name, list(f.default), d).value
+                v = tuple(int(c) for c in (v or ()))
+            else:
+                v = node.declare_parameter(name, f.default, d).value
+        except ParameterException as exc:
+            raise ParameterError(f"parameter {name}: {exc}") from None
+        values[f.name] = v
+    try:
+        settings = realtime.RealtimeSettings(**values).validate()
+    except ValueError as exc:
+        raise ParameterError(str(exc)) from None
+    return settings if active else None
+
+
 def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None, *,
              after_stop: Callable[[Callable[[float], None], list[int]], None] | None = None,
              cleanup: Callable[[], None] | None = None) -> int:
@@ -45,7 +78,8 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
     ``exit_code`` (returned; 0 if it has none). ``after_stop(spin, signals)`` runs once the
     loop has ended (e.g. the recorder drains its queues): ``spin(timeout_s)`` spins one slice,
     ``signals`` lists the stop signals received so far (a second one should cut it short).
-    ``cleanup()`` runs last, also after an error (e.g. the recorder finalises its bag).
+    ``cleanup()`` runs last, also after an error (e.g. the recorder finalises its bag). A node
+    with ``realtime_settings`` (:func:`declare_realtime`) gets them applied before the first spin.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -65,6 +99,13 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
         except ParameterError as exc:
             rclpy.logging.get_logger(name).fatal(f"invalid parameters, not starting: {exc}")
             return EXIT_INVALID_PARAMETERS
+        settings = getattr(node, "realtime_settings", None)
+        if settings is not None:
+            rep = realtime.apply(settings)
+            log = node.get_logger()
+            for w in rep.warnings:
+                log.warning(f"real-time setting refused: {w}")
+            log.info(f"real-time settings: {rep.summary()}")
         ex = EventsExecutor()
         ex.add_node(node)
         never = Future()

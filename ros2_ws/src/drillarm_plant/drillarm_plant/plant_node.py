@@ -83,7 +83,13 @@ from dataclasses import fields, replace
 
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.node_support import ParameterError, float_range, integer_range, run_node
+from drillarm_msgs_py.node_support import (
+    ParameterError,
+    declare_realtime,
+    float_range,
+    integer_range,
+    run_node,
+)
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
 from rcl_interfaces.msg import (
     ParameterDescriptor,
@@ -213,6 +219,7 @@ class PlantNode(Node):
             raise ParameterError(f"parameter scenario: {exc}") from None
         self.clock_mode = P("clock_mode", "lockstep", "lockstep (simulated time, /clock) or realtime (wall "
                             "clock)", choices=CLOCK_MODES)
+        self.realtime_settings = declare_realtime(self, self.clock_mode == "realtime")
         period_s = P("period_s", 1e-3, "control period Ts, s", frange=(1e-5, 1.0))
         dur = P("duration_s", 0.0, "run length, s (0 = the scenario's duration_s)", frange=(0.0, 1e7))
         seed = P("seed", 0, "seed of the sensor noise and dropouts", irange=(0, 2 ** 31 - 1))

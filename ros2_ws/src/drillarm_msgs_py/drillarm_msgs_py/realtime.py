@@ -1,0 +1,120 @@
+"""Real-time process settings of a node process: SCHED_FIFO, locked memory, CPU affinity, frozen GC.
+
+What a robot PC runs a 1 kHz loop with (SPEC 9.1): the process's threads on the ``SCHED_FIFO``
+real-time policy, so a busy normal-priority task (a compiler, a recorder, a test process) cannot
+delay a sample or a command by a scheduler time slice; its memory locked (``mlockall``), so a page
+fault never stalls the loop; optionally pinned to CPUs; and Python's cyclic garbage collector
+frozen after start-up (``gc.freeze`` then ``gc.disable``), so no collection pause falls inside a
+period. The loops allocate no reference cycles per period (messages are preallocated; numpy
+temporaries are freed by reference counting), so nothing accumulates with the collector off
+(``scripts/soak.py`` checks the resident set stays bounded).
+
+Each setting that the operating system refuses (no CAP_SYS_NICE, an RLIMIT_MEMLOCK too small, a
+container without real-time bandwidth) is skipped with a warning that names the setting and how
+to permit it; the node then runs at normal priority. Plain Python, no rclpy: the nodes declare the
+parameters (``drillarm_msgs_py.node_support.declare_realtime``) and ``run_node`` applies them.
+"""
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+MCL_CURRENT, MCL_FUTURE = 1, 2
+"""mlockall(2) flags (Linux)."""
+PRIORITY_RANGE = (0, 98)
+"""SCHED_FIFO priority: 0 = normal scheduling (SCHED_OTHER); 99 is left to the kernel's own threads."""
+
+
+@dataclass(frozen=True)
+class RealtimeSettings:
+    """Real-time settings of one node process: the parameters ``realtime.<field>`` (SPEC 9.1).
+
+    Each field's ``metadata["description"]`` is its parameter description (one source of truth for
+    the validation below, the ROS descriptors and the README table).
+    """
+
+    priority: int = field(default=50, metadata={"description": (
+        "SCHED_FIFO priority of every thread of the node process, 1..98 (ros2_control's realtime thread "
+        "uses 50); 0 = normal scheduling. Applied in clock_mode realtime only")})
+    lock_memory: bool = field(default=True, metadata={"description": (
+        "mlockall(MCL_CURRENT | MCL_FUTURE): no page fault inside the loop. Realtime only")})
+    cpus: tuple[int, ...] = field(default=(), metadata={"description": (
+        "CPU affinity of the node process (CPU numbers); empty = all CPUs. Realtime only")})
+    freeze_gc: bool = field(default=True, metadata={"description": (
+        "gc.collect(), gc.freeze(), gc.disable() once the node is built: no collection pause inside "
+        "the loop. Realtime only")})
+
+    def validate(self) -> RealtimeSettings:
+        lo, hi = PRIORITY_RANGE
+        if not (lo <= int(self.priority) <= hi):
+            raise ValueError(f"realtime.priority must be in {lo}..{hi}, got {self.priority!r}")
+        ncpu = os.cpu_count() or 1
+        bad = [c for c in self.cpus if not 0 <= int(c) < ncpu]
+        if bad:
+            raise ValueError(f"realtime.cpus must be CPU numbers in 0..{ncpu - 1}, got {list(self.cpus)!r}")
+        return self
+
+
+@dataclass
+class RealtimeReport:
+    """What :func:`apply` did: ``applied`` settings, and ``warnings`` for the ones refused."""
+
+    applied: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        return ", ".join(self.applied) if self.applied else "normal scheduling"
+
+
+def _threads() -> list[int]:
+    try:
+        return [int(p.name) for p in Path("/proc/self/task").iterdir()]
+    except OSError:
+        return [0]
+
+
+def apply(settings: RealtimeSettings) -> RealtimeReport:
+    """Apply ``settings`` to this process (every thread that exists now; later threads inherit)."""
+    rep = RealtimeReport()
+    s = settings.validate()
+    if s.cpus:
+        try:
+            os.sched_setaffinity(0, set(s.cpus))
+            for tid in _threads():
+                os.sched_setaffinity(tid, set(s.cpus))
+            rep.applied.append(f"CPUs {sorted(set(s.cpus))}")
+        except OSError as exc:
+            rep.warnings.append(f"CPU affinity {list(s.cpus)} refused ({exc.strerror}): running on all CPUs")
+    if s.lock_memory:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) == 0:
+            rep.applied.append("memory locked")
+        else:
+            err = os.strerror(ctypes.get_errno())
+            rep.warnings.append(f"mlockall refused ({err}): memory not locked; raise RLIMIT_MEMLOCK "
+                                "(ulimit -l unlimited, or memlock in /etc/security/limits.conf)")
+    if s.priority > 0:
+        param = os.sched_param(int(s.priority))
+        try:
+            for tid in _threads():
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            rep.applied.append(f"SCHED_FIFO {s.priority}")
+        except OSError as exc:
+            for tid in _threads():  # all threads alike: none left half real-time
+                try:
+                    os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                except OSError:
+                    pass
+            rep.warnings.append(f"SCHED_FIFO {s.priority} refused ({exc.strerror}): normal priority; grant "
+                                "CAP_SYS_NICE or an rtprio limit (rtprio in /etc/security/limits.conf), or "
+                                "set realtime.priority:=0 to silence this")
+    if s.freeze_gc:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        rep.applied.append("GC frozen")
+    return rep
