@@ -135,10 +135,12 @@ def run_variant(name: str, seconds: float, tmp: Path) -> dict:
     out = tmp / f"{name}.json"
     out.unlink(missing_ok=True)
     cmd = [sys.executable, __file__, "--role"]
-    common = ["--executor", v["executor"], "--seconds", str(seconds), "--out", str(out)] + (["--rt"] if v["rt"] else [])
+    common = ["--executor", v["executor"], "--seconds", str(seconds), "--out", str(out)]
+    common += ["--rt"] if v["rt"] else []
     procs = []
     for role, cpu in (("pong", v["cpus"][1]), ("ping", v["cpus"][0])):
-        procs.append(subprocess.Popen(cmd + [role, *common, *(["--cpu", str(cpu)] if cpu is not None else [])]))
+        pin = ["--cpu", str(cpu)] if cpu is not None else []
+        procs.append(subprocess.Popen(cmd + [role, *common, *pin]))
     for p in procs:
         p.wait(timeout=seconds + 90)
     d = json.loads(out.read_text())
@@ -172,8 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     print("| variant | settings | latency median / p99 / max (ms) | answers > 1 ms | late ticks |")
     print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['variant']} | {r['applied']} | {r['latency_median_ms']:.3f} / {r['latency_p99_ms']:.3f} / "
-              f"{r['latency_max_ms']:.2f} | {100 * r['answers_later_than_1ms']:.2f} % | "
+        print(f"| {r['variant']} | {r['applied']} | {r['latency_median_ms']:.3f} / "
+              f"{r['latency_p99_ms']:.3f} / {r['latency_max_ms']:.2f} | "
+              f"{100 * r['answers_later_than_1ms']:.2f} % | "
               f"{100 * r['late_ticks']:.2f} % |")
     if a.json:
         a.json.write_text(json.dumps(rows, indent=2) + "\n")

@@ -175,7 +175,7 @@ def test_realtime_watchdog_centres_valve(start_node, graph):
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     p = start_node("drillarm_plant", "plant_node",
                    {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.05,
-                    "start_delay_s": 0.2, "duration_s": 3600.0})  # never ends while the test, slow or not, runs
+                    "start_delay_s": 0.2, "duration_s": 3600.0})  # outlasts the test, slow or not
     sending = {"on": True}
 
     def send():

@@ -348,8 +348,11 @@ class Recorder:
 
 def main(argv: list[str] | None = None) -> int:
     import rclpy
-    from drillarm_msgs_py.node_support import ParameterError, run_node
+    from drillarm_msgs_py.node_support import ParameterError, declare_realtime, run_node
+    from drillarm_msgs_py.realtime import RealtimeSettings
     from rclpy.parameter import Parameter
+
+    RECORDER_REALTIME = RealtimeSettings(priority=20)
 
     state: dict[str, Recorder] = {}
 
@@ -358,7 +361,11 @@ def main(argv: list[str] | None = None) -> int:
         # The recorder needs no ROS clock; a sim-time /clock subscription would only cost CPU.
         node.set_parameters([Parameter("use_sim_time", value=False)])
         try:
-            state["rec"] = Recorder(node, _declare_params(node))
+            params = _declare_params(node)
+            # realtime runs: above every normal task, below the loop (plant and controller use 50), so a
+            # busy machine cannot starve the bag's reader queues (KEEP_LAST: a full queue loses messages)
+            node.realtime_settings = declare_realtime(node, params.mode == "realtime", RECORDER_REALTIME)
+            state["rec"] = Recorder(node, params)
         except (ValueError, FileExistsError) as exc:
             node.destroy_node()
             raise ParameterError(str(exc)) from exc

@@ -38,10 +38,12 @@ def integer_range(lo: int, hi: int) -> list[IntegerRange]:
     return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
-def declare_realtime(node, active: bool) -> realtime.RealtimeSettings | None:
-    """Declare the ``realtime.*`` parameters of ``node`` (read-only, from RealtimeSettings' fields);
-    the settings to apply when ``active`` (clock_mode realtime), else None. ``run_node`` applies
-    the node's ``realtime_settings`` once the node is built."""
+def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | None = None
+                     ) -> realtime.RealtimeSettings | None:
+    """Declare the ``realtime.*`` parameters of ``node`` (read-only, from RealtimeSettings' fields;
+    default values from ``defaults``); the settings to apply when ``active`` (clock_mode realtime),
+    else None. ``run_node`` applies the node's ``realtime_settings`` once the node is built."""
+    defaults = defaults or realtime.RealtimeSettings()
     from rcl_interfaces.msg import ParameterDescriptor, ParameterType
     from rclpy.exceptions import ParameterException
 
@@ -54,10 +56,10 @@ def declare_realtime(node, active: bool) -> realtime.RealtimeSettings | None:
         try:
             if f.name == "cpus":  # an empty list has no type of its own
                 d.type = ParameterType.PARAMETER_INTEGER_ARRAY
-                v = node.declare_parameter(name, list(f.default), d).value
+                v = node.declare_parameter(name, list(getattr(defaults, f.name)), d).value
                 v = tuple(int(c) for c in (v or ()))
             else:
-                v = node.declare_parameter(name, f.default, d).value
+                v = node.declare_parameter(name, getattr(defaults, f.name), d).value
         except ParameterException as exc:
             raise ParameterError(f"parameter {name}: {exc}") from None
         values[f.name] = v
