@@ -20,9 +20,10 @@ other in the same sitting):
 | events_rt_pinned | EventsExecutor | the same, ping on CPU 0 and pong on CPU 1 |
 
 Per variant: latency median / p99 / max (ms), the share of answers later than one period (a
-deadline miss of the graph's loop), ticks of ``ping``'s timer later than half a period after their
-absolute due time. Medians and shares are the figures to compare; run it on a quiet machine, and
-again with ``stress-ng --cpu 1`` running, and compare within one sitting. Not part of the test suite.
+deadline miss of the graph's loop), ticks of ``ping``'s timer later than half a period on the
+absolute 1 ms grid (a skipped period counts once). Medians and shares are the figures to compare:
+run it on a quiet machine, and again with ``stress-ng --cpu 1`` running, and compare within one
+sitting. Not part of the test suite.
 """
 from __future__ import annotations
 
@@ -87,16 +88,16 @@ def _role(role: str, executor: str, rt: bool, cpu: int | None, seconds: float, o
             if state["t0"] is None:
                 state["t0"] = now
             k = state["k"]
-            due = state["t0"] + k * PERIOD_S
             late_ticks[0] += 1
-            if now - due > 0.5 * PERIOD_S:
+            # lateness against the absolute 1 ms grid (rcl skips the calls of missed periods)
+            if (now - state["t0"]) % PERIOD_S > 0.5 * PERIOD_S:
                 late_ticks[1] += 1
             ns = time.time_ns()
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
             msg.position[0] = float(k)
             pub.publish(msg)
             state["k"] = k + 1
-        node.create_subscription(jt, PONG, on_pong, qos.LOOP)
+        sub = node.create_subscription(jt, PONG, on_pong, qos.LOOP)
     rep = realtime.apply(realtime.RealtimeSettings(priority=50 if rt else 0, lock_memory=rt, freeze_gc=rt,
                                                    cpus=() if cpu is None else (cpu,)))
     for w in rep.warnings:
@@ -108,7 +109,7 @@ def _role(role: str, executor: str, rt: bool, cpu: int | None, seconds: float, o
     never = Future()
     if role == "ping":  # wait for the pong's subscription and publisher to match, then run
         end = time.monotonic() + 30.0
-        while time.monotonic() < end and (pub.get_subscription_count() < 1):
+        while time.monotonic() < end and (pub.get_subscription_count() < 1 or sub.get_publisher_count() < 1):
             ex.spin_until_future_complete(never, timeout_sec=0.05)
         ex.spin_until_future_complete(never, timeout_sec=1.0)  # the other direction matches too
         node.create_timer(PERIOD_S, tick)
