@@ -21,7 +21,8 @@ setup(
             'recorder_node = drillarm_bringup.recorder_node:main',
             'launch = drillarm_bringup.launcher:main',
             'analyze = drillarm_bringup.analysis:main',
-            'reproduce = drillarm_bringup.reproduce:main'
+            'reproduce = drillarm_bringup.reproduce:main',
+            'repair = drillarm_bringup.repair:main',
         ],
     },
 )

@@ -456,7 +456,10 @@ def comparison_table(scores: Sequence[dict[str, Any]]) -> str:
 def report_markdown(scores: Sequence[dict[str, Any]], plots: dict[str, list[str]]) -> str:
     lines = ["# drillarm run analysis", "", comparison_table(scores), ""]
     for s in scores:
-        unfinished = "" if s["finished"] else " - **unfinished bag** (recorder killed; read to last chunk)"
+        unfinished = "" if s["finished"] else (
+            " - **unfinished bag** (recorder killed; read to its last complete chunk). Indexed readers "
+            f"(Foxglove, rosbag2) need its summary: `ros2 run drillarm_bringup repair {s['bag']}` writes a "
+            f"finalised copy `{s['bag']}_repaired` beside it")
         head = f"scenario `{s['scenario']}`, controller `{s['controller']}`, mode `{s['mode']}`"
         lines += [f"## {s['bag']}", "", head + unfinished, ""]
         for a, why in s["left_out"].items():
@@ -525,6 +528,13 @@ def analyze(bags: Sequence[Path | str], out_dir: Path | str, plots: bool = True)
     return scores
 
 
+def repair_out(bag: Path) -> Path:
+    """Where ``repair`` writes the finalised copy of ``bag`` by default."""
+    from .repair import default_out
+
+    return default_out(bag)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="analyze", description="Score drillarm bags (SPEC 6) and plot them.")
     ap.add_argument("bags", nargs="+", type=Path, help="bag folder(s)")
@@ -537,6 +547,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"analyze: {exc}", file=sys.stderr)
         return 2
     print(comparison_table(scores))
+    for b, s in zip(args.bags, scores, strict=True):
+        if not s["finished"]:
+            print(f"\n{b}: unfinished bag (its recorder was killed: no MCAP summary, no metadata.yaml); "
+                  f"read up to its last complete chunk. Foxglove and rosbag2 need the summary; run\n"
+                  f"    ros2 run drillarm_bringup repair {b}\n"
+                  f"for a finalised copy ({repair_out(b)})", file=sys.stderr)
     print(f"\nwrote {args.out / 'scores.json'} and {args.out / 'report.md'}")
     return 0
 

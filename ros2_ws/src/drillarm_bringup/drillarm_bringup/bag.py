@@ -253,17 +253,21 @@ class BagWriter:
         if log_time_ns > self._t_max:
             self._t_max = log_time_ns
 
-    def add_topic(self, topic: str, type_name: str, qos_profiles: Sequence[Any] = ()) -> int:
-        """Register a topic (schema from the installed .msg files); returns its channel id."""
+    def add_topic(self, topic: str, type_name: str, qos_profiles: Sequence[Any] = (),
+                  definition: str | None = None, topic_type_hash: str | None = None) -> int:
+        """Register a topic; returns its channel id. The schema is ``definition`` (``ros2msg``
+        text) when given (a bag copied from another, e.g. ``repair``), else generated from the
+        installed .msg files; likewise the type hash."""
         if self.closed:
             raise ValueError("bag is closed")
         if topic in self._topics:
             raise ValueError(f"topic {topic!r} added twice")
         if type_name not in self._schemas:
+            text = message_definition(type_name) if definition is None else definition
             self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding="ros2msg", data=message_definition(type_name).encode())
+                name=type_name, encoding="ros2msg", data=text.encode())
         profiles = [p if isinstance(p, Mapping) else qos_dict(p) for p in qos_profiles]
-        h = type_hash(type_name)
+        h = type_hash(type_name) if topic_type_hash is None else topic_type_hash
         meta = {"offered_qos_profiles": qos_yaml(profiles)}
         if h:
             meta["topic_type_hash"] = h
