@@ -34,6 +34,9 @@ Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
   name gets a suffix ``_1``, ``_2``, ... (a restarted recorder starts a new bag).
 - Self-describing: parameters ``scenario``, ``controller``, ``mode``, ``axes``, ``period_s`` are
   written to the MCAP metadata record ``drillarm`` (at start) and ``metadata.yaml`` custom_data.
+  Those of ``scenario``, ``controller``, ``mode`` left empty are learned from the graph
+  (``RunLearner``: plant_node's and controller_node's /diagnostics announce them); each time
+  something is learned a new ``drillarm`` record is written (readers take the last one).
 
 Gaps and late messages (reported in the log at the end and on ``/diagnostics`` every
 ``diagnostics_period_s``): per periodic topic (all but /diagnostics), a stamp not later than
@@ -217,6 +220,55 @@ def make_callback(write, channel_id: int, st: TopicStats):
     return on_message
 
 
+class RunLearner:
+    """Fills the run description (``scenario``, ``controller``, ``mode``) that the parameters left
+    empty from the nodes' own announcements on /diagnostics: plant_node's status (``scenario``,
+    ``clock_mode``) and a ``controller_node/<axis>`` status (``controller``). A parameter that is set
+    always wins. Only /diagnostics messages are decoded (10-20 Hz), and only until all is known."""
+
+    KEYS = ("scenario", "controller", "mode")
+
+    def __init__(self, custom: dict[str, str], on_learned) -> None:
+        self.custom = custom
+        self.on_learned = on_learned
+        from rclpy.serialization import deserialize_message
+
+        self._decode = lambda data: deserialize_message(data, types.MESSAGE_TYPES["diagnostics"])
+
+    def missing(self) -> list[str]:
+        return [k for k in self.KEYS if not self.custom.get(k)]
+
+    def learn(self, data: bytes) -> None:
+        missing = self.missing()
+        if not missing:
+            return
+        try:
+            msg = self._decode(data)
+        except Exception:  # noqa: BLE001 - a malformed diagnostics message teaches nothing
+            return
+        got: dict[str, str] = {}
+        for st in msg.status:
+            vals = {kv.key: kv.value for kv in st.values}
+            if st.name == "plant_node":
+                if "scenario" in missing and vals.get("scenario"):
+                    got["scenario"] = vals["scenario"]
+                if "mode" in missing and vals.get("clock_mode"):
+                    got["mode"] = vals["clock_mode"]
+            elif (st.name.startswith("controller_node/") and "controller" in missing
+                  and vals.get("controller")):
+                got["controller"] = vals["controller"]
+        if got:
+            self.custom.update(got)
+            self.on_learned(got)
+
+    def wrap(self, on_message):
+        def on_diag(data: bytes, t: int) -> None:
+            on_message(data, t)
+            if self.missing():
+                self.learn(data)
+        return on_diag
+
+
 def _unused_callback(_data: bytes) -> None:
     """rclpy needs a callback per subscription; the polled ones never run theirs."""
 
@@ -250,6 +302,7 @@ class Recorder:
                                    custom_data=self.custom)
         self.bag_dir = self.bag.path
         self.bag.add_metadata("drillarm", self.custom)
+        self.learner = RunLearner(self.custom, self._learned)
         self.period_ns = int(round(params.period_s * NS))
         self.stats = RecorderStats()
         # the polled subscriptions: on a node no executor spins (see the module docstring)
@@ -270,7 +323,10 @@ class Recorder:
             self.stats.topics[name] = st
             sub = self.io_node.create_subscription(types.MESSAGE_TYPES[kind], name, _unused_callback,
                                                    reader_qos(profile, params.history_depth), raw=True)
-            self._readers.append((sub.handle, sub.msg_type, make_callback(self.bag.write, cid, st)))
+            cb = make_callback(self.bag.write, cid, st)
+            if kind == "diagnostics" and self.learner.missing():
+                cb = self.learner.wrap(cb)
+            self._readers.append((sub.handle, sub.msg_type, cb))
         self.diag_pub = node.create_publisher(types.MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -280,6 +336,12 @@ class Recorder:
                        node.create_timer(params.flush_period_s, self.bag.flush, clock=steady),
                        node.create_timer(params.diagnostics_period_s, self.publish_diagnostics, clock=steady)]
         self.log.info(f"recording {len(self._readers)} topics to {self.bag_dir}")
+
+    def _learned(self, what: dict[str, str]) -> None:
+        """New run description from the graph: a new ``drillarm`` metadata record (readers take the
+        last one) and, at close, metadata.yaml's custom_data (``self.custom`` is the bag's dict)."""
+        self.bag.add_metadata("drillarm", self.custom)
+        self.log.info("learned from the graph: " + ", ".join(f"{k}={v}" for k, v in what.items()))
 
     def poll(self) -> None:
         """Record every message queued on every topic."""

@@ -109,6 +109,10 @@ PRESSURE_RANGE_PA = (-10.0e6, 50.0e6)
 """Plausible chamber-pressure readings, Pa: up to twice the 25 MPa transducer range of SPEC 2.6;
 below 0 because the plant model has no cavitation (a locked actuator pulled by its load reads
 about -1 MPa in a chamber, seen in the fault tests), so only far below is a broken line."""
+PLANT_MODE_WAIT_S = 0.5
+"""Wait this long (wall, from the first sample) for the plant's clock_mode announcement before going on
+in this node's own mode (a plant that announces nothing, e.g. a test's stand-in), s. Shorter than the
+plant's lockstep_timeout_s (1 s), so a lockstep plant still gets its first answer."""
 ORIGIN_WAIT_S = 0.5
 """Real time: wait this long (wall) for the plant's stamp_origin_ns before using the first sample's stamp."""
 ALIGN_MARGIN = 0.25
@@ -182,6 +186,10 @@ class ControllerNode(Node):
         self._last_diag_wall = time.monotonic()
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
         self._plant_origin_ns: int | None = None
+        self._plant_mode: str | None = None     # clock_mode announced by plant_node on /diagnostics
+        self._mode_agreed = False               # commands may go out (see _plant_agrees)
+        self._mode_wait_since: float | None = None
+        self.exit_code = 0
         self._first_sample: tuple[int, float] | None = None   # (stamp ns, monotonic arrival)
         self._timer = None
         self._align_timer = None
@@ -398,9 +406,9 @@ class ControllerNode(Node):
             self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), rq)
             self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
                                      lambda m, a=a: self._on_pressure(a, m), rq)
-        if self.clock_mode == "realtime":  # the plant announces its stamp origin there
-            self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
-                                     qos.DIAGNOSTICS)
+        # the plant announces its clock_mode, period_s and stamp origin there
+        self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
+                                 qos.DIAGNOSTICS)
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_sensor(self, a: str, msg) -> None:
@@ -421,6 +429,11 @@ class ControllerNode(Node):
         for st in msg.status:
             if st.name != "plant_node":
                 continue
+            values = {kv.key: kv.value for kv in st.values}
+            if "clock_mode" in values and not self._mode_agreed and not self.done:
+                self._check_plant_mode(values["clock_mode"], values.get("period_s"))
+            if self.clock_mode != "realtime":
+                return
             for kv in st.values:
                 if kv.key == "stamp_origin_ns":
                     try:
@@ -435,6 +448,57 @@ class ControllerNode(Node):
                                                       "reference time follows the plant's t_k")
                         self._origin_ns = origin
                     return
+
+    def _check_plant_mode(self, mode: str, period: str | None) -> None:
+        """The plant's announcement: agree, or refuse (exit 2) when its clock_mode or period is not
+        this node's; a command computed against another time base would be wrong at the valve."""
+        self._plant_mode = mode
+        fix = ""
+        if mode != self.clock_mode:
+            fix = (f"plant_node runs clock_mode={mode}, this controller clock_mode={self.clock_mode}: "
+                   f"restart the controller with -p clock_mode:={mode}")
+        else:
+            try:
+                plant_ns = int(round(float(period) * 1e9)) if period is not None else self.period_ns
+            except ValueError:
+                plant_ns = self.period_ns
+            if plant_ns != self.period_ns:
+                fix = (f"plant_node runs period_s={float(period):g} s, this controller "
+                       f"rate_hz={self.rate_hz:g} (period {self.period_ns * 1e-9:g} s): restart the "
+                       f"controller with -p rate_hz:={1e9 / plant_ns:g}")
+        if not fix:
+            self._mode_agreed = True
+            self.get_logger().info(f"plant_node announced clock_mode={mode}: agrees with this controller")
+            if self.clock_mode == "lockstep":  # sample sets held back until now
+                for ax in self.ax.values():
+                    if ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns:
+                        self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)
+            return
+        self.get_logger().error(f"refusing to control: {fix}. No command was or will be sent (the plant's "
+                                "watchdog / lockstep timeout keeps the valves centred); exiting with code 2")
+        for ax in self.ax.values():
+            ax.bad = "clock_mode mismatch with the plant"
+        self._publish_diagnostics(0)
+        self.exit_code = 2
+        self.done = True
+
+    def _plant_agrees(self) -> bool:
+        """True once commands may go out: the plant announced this node's clock_mode and period, or
+        announced nothing within PLANT_MODE_WAIT_S of the first sample (then with a warning)."""
+        if self._mode_agreed:
+            return True
+        if self.done:
+            return False
+        now = time.monotonic()
+        if self._mode_wait_since is None:
+            self._mode_wait_since = now
+            return False
+        if now - self._mode_wait_since < PLANT_MODE_WAIT_S:
+            return False
+        self._mode_agreed = True
+        self.get_logger().warning(f"no clock_mode announcement from plant_node within {PLANT_MODE_WAIT_S} s "
+                                  f"of the first sample: going on in clock_mode={self.clock_mode}")
+        return True
 
     def _arrived(self, ax: _Axis, ns: int) -> None:
         if self._origin_ns is None:
@@ -470,7 +534,10 @@ class ControllerNode(Node):
         """Compute and publish the command answering the sample stamped ``ns``.
 
         ``stale``: '' or the kind of stale input ('stale sensor', 'stale pressure'); then 0 A.
+        Nothing goes out before the plant's clock_mode is known to agree (``_plant_agrees``).
         """
+        if not self._plant_agrees():
+            return
         ax.answered_ns = max(ax.answered_ns, ns)
         t_ref = ns - (self._origin_ns or 0)
         if self.clock_mode == "lockstep" and t_ref % self.period_ns:
@@ -565,7 +632,7 @@ class ControllerNode(Node):
 
     def _tick(self) -> None:
         """Real time: a control step for each axis with a new sample (see the module docstring)."""
-        if self._origin_ns is None:
+        if self._origin_ns is None or not self._plant_agrees():
             return  # reference time unknown yet: no command (the plant's watchdog keeps the valve centred)
         now = time.monotonic()
         for ax in self.ax.values():
@@ -638,7 +705,9 @@ class ControllerNode(Node):
                 self._make_subscriptions()
         if self.clock_mode == "lockstep":
             for ax in self.ax.values():
-                if ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
+                if ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns and not self._mode_agreed:
+                    self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)  # held back for the plant's mode
+                elif ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
                     which = "sensor" if ax.s_ns < ax.pending_ns else "pressure"
                     self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2, f"stale {which}",
                                   f"incomplete sample set for {now - ax.pending_wall:.3f} s")

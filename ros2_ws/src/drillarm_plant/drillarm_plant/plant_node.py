@@ -29,7 +29,13 @@ Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeata
 6. At the end (``duration_s``, default the scenario's: n = round(duration / period)
    periods, the same count as drillarm_control.simulate) the node logs, publishes final
    diagnostics and, with ``exit_at_end``, exits 0 after its subscribers have acknowledged
-   every message.
+   every message; without it the node stays (sim time paused, no samples) and republishes
+   its diagnostics (mode ``ended``) every ``ENDED_DIAG_PERIOD_S``.
+
+Both modes announce ``clock_mode``, ``period_s`` and ``stamp_origin_ns`` in the node's
+diagnostics once before the first sample (and with every later diagnostics message): a
+controller answers no sample before it knows them, and refuses a plant whose mode or
+period is not its own (controller_node).
 
 Real-time protocol (``clock_mode: realtime``): a wall-clock timer at ``period_s``; each
 tick steps the plant up to wall time with the latest command held (ZOH). Sample k is due at
@@ -48,6 +54,10 @@ on by as much, so stamps stay on the wall clock (a stamp gap in the bag; the new
 announced). Timing in diagnostics: ``publish_lateness_*`` (sample publication after its due
 time: p50/p99/max/mean, s), ``late_samples`` (later than one period), ``tick_interval_*``.
 The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
+At the end of the scenario a realtime plant exits (code 0, after its subscribers have
+acknowledged the last samples), whatever ``exit_at_end`` says: wall time does not pause,
+so a realtime plant that stayed alive would either publish nothing (silent but alive) or
+simulate past its scenario.
 After a centring (controller lost, watchdog) the valve current may rise by at most
 ``REENGAGE_DU_A`` (5 mA, the controller's du_max) per period for ``REENGAGE_PERIODS`` after
 the first new command (soft start; lowering it is never limited; ``reengage_ramped_periods``
@@ -106,6 +116,8 @@ DIAG_EVERY_PERIODS = 100
 """Diagnostics period in lockstep and free run, control periods."""
 DIAG_WALL_PERIOD_S = 0.1
 """Diagnostics period in real time, s (10 Hz)."""
+ENDED_DIAG_PERIOD_S = 1.0
+"""After the end of a lockstep run without exit_at_end: diagnostics ("ended") this often, s."""
 SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
 MAX_LAG_S = 0.25
@@ -233,8 +245,9 @@ class PlantNode(Node):
         self.start_delay_s = P("start_delay_s", 0.5, "after the wait conditions hold, wait this much longer "
                                "(wall) so the other endpoints of the same nodes (ground truth, /clock) match "
                                "too, s", frange=(0.0, 3600.0))
-        self.exit_at_end = P("exit_at_end", False, "exit (code 0) at the end of the scenario",
-                             read_only=False)
+        self.exit_at_end = P("exit_at_end", False, "lockstep: exit (code 0) at the end of the scenario "
+                             "(false: stay, sim time paused, diagnostics 'ended' every second); a realtime "
+                             "plant always exits at the end", read_only=False)
         # fault injection (off by default): silence one axis's position sensor for a window
         self.silence_axis = P("fault.sensor_silence.axis", "", "FAULT INJECTION: axis whose position "
                               "sensor publishes nothing during the window ('' = off)", choices=("", *sc.axes))
@@ -462,7 +475,9 @@ class PlantNode(Node):
         else:
             self.mode = "realtime"
             self._start_wall_timer()
-            self._publish_diagnostics()  # announces stamp_origin_ns before the first sample
+        # announces clock_mode, period_s and stamp_origin_ns before the first sample: a controller
+        # sends no command before it knows them (controller_node, SPEC 8)
+        self._publish_diagnostics()
         self.get_logger().info(f"graph ready: {self.mode} run started")
         if self.n_end <= 0:
             self._finish()
@@ -624,6 +639,11 @@ class PlantNode(Node):
             if now - self._last_diag_wall >= DIAG_WALL_PERIOD_S:
                 self._last_diag_wall = now
                 self._publish_diagnostics()
+        elif self.mode == "ended" and not self.done:
+            now = time.monotonic()  # an ended lockstep plant that stays: says so every second
+            if now - self._last_diag_wall >= ENDED_DIAG_PERIOD_S:
+                self._last_diag_wall = now
+                self._publish_diagnostics()
 
     def _finish(self) -> None:
         if self._rt_timer is not None:
@@ -636,7 +656,9 @@ class PlantNode(Node):
             f"({self.plant.k / wall if wall > 0 else math.inf:.0f} periods/s, last mode {prev}), "
             f"waiting {self.waiting_s:.3f} s, controller losses {self.losses}")
         self._publish_diagnostics()
-        if self.exit_at_end:
+        if self.exit_at_end or self.clock_mode == "realtime":
+            # A realtime run is over at the end of its scenario (wall time does not pause, nothing
+            # is left to simulate): the node exits rather than stay alive without samples.
             # reliable delivery of the last samples before the process goes (acks ride on the DDS
             # heartbeat, so this takes up to a heartbeat period, ~3 s with Fast DDS defaults)
             end = time.monotonic() + ACK_WAIT_S  # one budget for all (a dead subscriber never acks)
@@ -678,7 +700,8 @@ class PlantNode(Node):
             node_msg = self.mode
         statuses.append(cv.diagnostic_status(
             "plant_node", "drillarm", worst, node_msg,
-            {"mode": self.mode, "clock_mode": self.clock_mode, "scenario": p.scenario.name,
+            {"mode": self.mode, "clock_mode": self.clock_mode, "period_s": p.period_s,
+             "scenario": p.scenario.name,
              "periods": p.k, "sim_time_s": p.t, "wall_s": wall, "waiting_time_s": self.waiting_s,
              "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end,
              "skipped_samples": self.skipped,
