@@ -175,7 +175,7 @@ def test_realtime_watchdog_centres_valve(start_node, graph):
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     p = start_node("drillarm_plant", "plant_node",
                    {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.05,
-                    "start_delay_s": 0.2})
+                    "start_delay_s": 0.2, "duration_s": 60.0})  # a realtime plant exits at its end
     sending = {"on": True}
 
     def send():

@@ -47,6 +47,17 @@ Statistics start with the first sample: ``deadline_misses`` counts samples not a
 within one period of their arrival (answered late or skipped); ``response_time_*`` is the
 time from the arrival of a sample to its command (p50/p99/max, s).
 
+Mode agreement (SPEC 8): the plant announces ``clock_mode``, ``period_s`` and
+``stamp_origin_ns`` in its ``plant_node`` status on /diagnostics before its first sample.
+No command goes out before this node has seen the announcement (a lockstep sample set that
+came first is answered when it arrives); a plant in the other ``clock_mode`` or with
+another period is refused: an ERROR naming the parameter and the value to set, no command
+at all, exit code 2 (a command computed against the wrong time base, e.g. a lockstep
+reference evaluated at a wall-clock stamp, would be wrong at the valve). A plant that
+announces nothing (a test's stand-in) is taken to be in this node's mode
+``PLANT_MODE_WAIT_S`` after the first sample, with a warning; a later announcement is still
+checked.
+
 Bad input: a non-finite or implausible measurement (position beyond the axis range by more
 than ``POSITION_MARGIN`` of the range, a pressure outside ``PRESSURE_RANGE_PA``; counted in
 ``rejected_inputs`` = ``rejected_nonfinite`` + ``rejected_out_of_range``), or no fresh
@@ -187,7 +198,8 @@ class ControllerNode(Node):
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
         self._plant_origin_ns: int | None = None
         self._plant_mode: str | None = None     # clock_mode announced by plant_node on /diagnostics
-        self._mode_agreed = False               # commands may go out (see _plant_agrees)
+        self._mode_agreed = False               # the plant announced this node's mode and period
+        self._mode_assumed = False              # no announcement within PLANT_MODE_WAIT_S: own mode assumed
         self._mode_wait_since: float | None = None
         self.exit_code = 0
         self._first_sample: tuple[int, float] | None = None   # (stamp ns, monotonic arrival)
@@ -485,17 +497,17 @@ class ControllerNode(Node):
     def _plant_agrees(self) -> bool:
         """True once commands may go out: the plant announced this node's clock_mode and period, or
         announced nothing within PLANT_MODE_WAIT_S of the first sample (then with a warning)."""
-        if self._mode_agreed:
-            return True
         if self.done:
             return False
+        if self._mode_agreed or self._mode_assumed:
+            return True
         now = time.monotonic()
         if self._mode_wait_since is None:
             self._mode_wait_since = now
             return False
         if now - self._mode_wait_since < PLANT_MODE_WAIT_S:
             return False
-        self._mode_agreed = True
+        self._mode_assumed = True  # a later announcement is still checked (_on_diagnostics)
         self.get_logger().warning(f"no clock_mode announcement from plant_node within {PLANT_MODE_WAIT_S} s "
                                   f"of the first sample: going on in clock_mode={self.clock_mode}")
         return True
@@ -705,7 +717,8 @@ class ControllerNode(Node):
                 self._make_subscriptions()
         if self.clock_mode == "lockstep":
             for ax in self.ax.values():
-                if ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns and not self._mode_agreed:
+                if (ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns
+                        and not (self._mode_agreed or self._mode_assumed)):
                     self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)  # held back for the plant's mode
                 elif ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
                     which = "sensor" if ax.s_ns < ax.pending_ns else "pressure"
