@@ -556,8 +556,9 @@ class ControllerNode(Node):
             ax.off_grid += 1  # the plant's period is not 1/rate_hz: the loop is not the offline one
             if ax.off_grid == 1:
                 self.get_logger().warning(f"{ax.name}: sample stamp {ns} ns is not a multiple of the "
-                                          f"control period {self.period_ns} ns: set rate_hz = 1/period_s "
-                                          "of the plant")
+                                          f"control period {self.period_ns} ns: the plant's clock_mode or "
+                                          "period is not this node's (set clock_mode and rate_hz = "
+                                          "1/period_s of the plant)")
         ref = self._reference(ax, t_ref)
         if ref.min() < ax.y_min or ref.max() > ax.y_max:
             ref = np.clip(ref, ax.y_min, ax.y_max)
