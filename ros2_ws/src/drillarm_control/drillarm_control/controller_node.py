@@ -45,6 +45,17 @@ arrival (answered late or skipped: ``skipped_samples``); ``response_time_*`` is 
 arrival of a sample to its command (p50/p99/max, s). The process runs with the ``realtime.*``
 settings (SCHED_FIFO, locked memory, frozen GC: drillarm_msgs_py.realtime).
 
+Mode agreement (SPEC 8): the plant announces ``clock_mode``, ``period_s`` and
+``stamp_origin_ns`` in its ``plant_node`` status on /diagnostics before its first sample.
+No command goes out before this node has seen the announcement (a lockstep sample set that
+came first is answered when it arrives); a plant in the other ``clock_mode`` or with
+another period is refused: an ERROR naming the parameter and the value to set, no command
+at all, exit code 2 (a command computed against the wrong time base, e.g. a lockstep
+reference evaluated at a wall-clock stamp, would be wrong at the valve). A plant that
+announces nothing (a test's stand-in) is taken to be in this node's mode
+``PLANT_MODE_WAIT_S`` after the first sample, with a warning; a later announcement is still
+checked.
+
 Bad input: a non-finite or implausible measurement (position beyond the axis range by more
 than ``POSITION_MARGIN`` of the range, a pressure outside ``PRESSURE_RANGE_PA``; counted in
 ``rejected_inputs`` = ``rejected_nonfinite`` + ``rejected_out_of_range``), or no fresh
@@ -112,6 +123,10 @@ PRESSURE_RANGE_PA = (-10.0e6, 50.0e6)
 """Plausible chamber-pressure readings, Pa: up to twice the 25 MPa transducer range of SPEC 2.6;
 below 0 because the plant model has no cavitation (a locked actuator pulled by its load reads
 about -1 MPa in a chamber, seen in the fault tests), so only far below is a broken line."""
+PLANT_MODE_WAIT_S = 0.5
+"""Wait this long (wall, from the first sample) for the plant's clock_mode announcement before going on
+in this node's own mode (a plant that announces nothing, e.g. a test's stand-in), s. Shorter than the
+plant's lockstep_timeout_s (1 s), so a lockstep plant still gets its first answer."""
 ORIGIN_WAIT_S = 0.5
 """Real time: wait this long (wall) for the plant's stamp_origin_ns before using the first sample's stamp."""
 ALIGN_MARGIN = 0.25
@@ -185,6 +200,11 @@ class ControllerNode(Node):
         self._last_diag_wall = time.monotonic()
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
         self._plant_origin_ns: int | None = None
+        self._plant_mode: str | None = None     # clock_mode announced by plant_node on /diagnostics
+        self._mode_agreed = False               # the plant announced this node's mode and period
+        self._mode_assumed = False              # no announcement within PLANT_MODE_WAIT_S: own mode assumed
+        self._mode_wait_since: float | None = None
+        self.exit_code = 0
         self._first_sample: tuple[int, float] | None = None   # (stamp ns, monotonic arrival)
         self._timer = None
         self._align_timer = None
@@ -406,9 +426,9 @@ class ControllerNode(Node):
             self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), rq)
             self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
                                      lambda m, a=a: self._on_pressure(a, m), rq)
-        if self.clock_mode == "realtime":  # the plant announces its stamp origin there
-            self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
-                                     qos.DIAGNOSTICS)
+        # the plant announces its clock_mode, period_s and stamp origin there
+        self.create_subscription(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS, self._on_diagnostics,
+                                 qos.DIAGNOSTICS)
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_sensor(self, a: str, msg) -> None:
@@ -429,6 +449,11 @@ class ControllerNode(Node):
         for st in msg.status:
             if st.name != "plant_node":
                 continue
+            values = {kv.key: kv.value for kv in st.values}
+            if "clock_mode" in values and not self._mode_agreed and not self.done:
+                self._check_plant_mode(values["clock_mode"], values.get("period_s"))
+            if self.clock_mode != "realtime":
+                return
             for kv in st.values:
                 if kv.key == "stamp_origin_ns":
                     try:
@@ -443,6 +468,57 @@ class ControllerNode(Node):
                                                       "reference time follows the plant's t_k")
                         self._origin_ns = origin
                     return
+
+    def _check_plant_mode(self, mode: str, period: str | None) -> None:
+        """The plant's announcement: agree, or refuse (exit 2) when its clock_mode or period is not
+        this node's; a command computed against another time base would be wrong at the valve."""
+        self._plant_mode = mode
+        fix = ""
+        if mode != self.clock_mode:
+            fix = (f"plant_node runs clock_mode={mode}, this controller clock_mode={self.clock_mode}: "
+                   f"restart the controller with -p clock_mode:={mode}")
+        else:
+            try:
+                plant_ns = int(round(float(period) * 1e9)) if period is not None else self.period_ns
+            except ValueError:
+                plant_ns = self.period_ns
+            if plant_ns != self.period_ns:
+                fix = (f"plant_node runs period_s={float(period):g} s, this controller "
+                       f"rate_hz={self.rate_hz:g} (period {self.period_ns * 1e-9:g} s): restart the "
+                       f"controller with -p rate_hz:={1e9 / plant_ns:g}")
+        if not fix:
+            self._mode_agreed = True
+            self.get_logger().info(f"plant_node announced clock_mode={mode}: agrees with this controller")
+            if self.clock_mode == "lockstep":  # sample sets held back until now
+                for ax in self.ax.values():
+                    if ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns:
+                        self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)
+            return
+        self.get_logger().error(f"refusing to control: {fix}. No command was or will be sent (the plant's "
+                                "watchdog / lockstep timeout keeps the valves centred); exiting with code 2")
+        for ax in self.ax.values():
+            ax.bad = "clock_mode mismatch with the plant"
+        self._publish_diagnostics(0)
+        self.exit_code = 2
+        self.done = True
+
+    def _plant_agrees(self) -> bool:
+        """True once commands may go out: the plant announced this node's clock_mode and period, or
+        announced nothing within PLANT_MODE_WAIT_S of the first sample (then with a warning)."""
+        if self.done:
+            return False
+        if self._mode_agreed or self._mode_assumed:
+            return True
+        now = time.monotonic()
+        if self._mode_wait_since is None:
+            self._mode_wait_since = now
+            return False
+        if now - self._mode_wait_since < PLANT_MODE_WAIT_S:
+            return False
+        self._mode_assumed = True  # a later announcement is still checked (_on_diagnostics)
+        self.get_logger().warning(f"no clock_mode announcement from plant_node within {PLANT_MODE_WAIT_S} s "
+                                  f"of the first sample: going on in clock_mode={self.clock_mode}")
+        return True
 
     def _arrived(self, ax: _Axis, ns: int) -> None:
         if self._origin_ns is None:
@@ -481,15 +557,19 @@ class ControllerNode(Node):
         """Compute and publish the command answering the sample stamped ``ns``.
 
         ``stale``: '' or the kind of stale input ('stale sensor', 'stale pressure'); then 0 A.
+        Nothing goes out before the plant's clock_mode is known to agree (``_plant_agrees``).
         """
+        if not self._plant_agrees():
+            return
         ax.answered_ns = max(ax.answered_ns, ns)
         t_ref = ns - (self._origin_ns or 0)
         if self.clock_mode == "lockstep" and t_ref % self.period_ns:
             ax.off_grid += 1  # the plant's period is not 1/rate_hz: the loop is not the offline one
             if ax.off_grid == 1:
                 self.get_logger().warning(f"{ax.name}: sample stamp {ns} ns is not a multiple of the "
-                                          f"control period {self.period_ns} ns: set rate_hz = 1/period_s "
-                                          "of the plant")
+                                          f"control period {self.period_ns} ns: the plant's clock_mode or "
+                                          "period is not this node's (set clock_mode and rate_hz = "
+                                          "1/period_s of the plant)")
         ref = self._reference(ax, t_ref)
         if ref.min() < ax.y_min or ref.max() > ax.y_max:
             ref = np.clip(ref, ax.y_min, ax.y_max)
@@ -576,7 +656,7 @@ class ControllerNode(Node):
 
     def _tick(self) -> None:
         """Real time: a control step for each axis with a new sample (see the module docstring)."""
-        if self._origin_ns is None:
+        if self._origin_ns is None or not self._plant_agrees():
             return  # reference time unknown yet: no command (the plant's watchdog keeps the valve centred)
         now = time.monotonic()
         for ax in self.ax.values():
@@ -656,7 +736,10 @@ class ControllerNode(Node):
                 self._make_subscriptions()
         if self.clock_mode == "lockstep":
             for ax in self.ax.values():
-                if ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
+                if (ax.s_ns == ax.p_ns == ax.pending_ns > ax.answered_ns
+                        and not (self._mode_agreed or self._mode_assumed)):
+                    self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)  # held back for the plant's mode
+                elif ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
                     which = "sensor" if ax.s_ns < ax.pending_ns else "pressure"
                     self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2, f"stale {which}",
                                   f"incomplete sample set for {now - ax.pending_wall:.3f} s")
