@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'recorder_node = drillarm_bringup.recorder_node:main',
+            'compose = drillarm_bringup.compose:main',
             'launch = drillarm_bringup.launcher:main',
             'analyze = drillarm_bringup.analysis:main',
             'reproduce = drillarm_bringup.reproduce:main'

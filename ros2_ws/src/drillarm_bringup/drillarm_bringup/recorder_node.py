@@ -346,15 +346,18 @@ class Recorder:
             self.log.info(text)
 
 
-def main(argv: list[str] | None = None) -> int:
+def component(cli_args: list[str] | None = None):
+    """recorder_node as one node of a process (``node_support.run_nodes``): the node, its drain
+    after the stop and the bag's finalisation. ``cli_args``: its own ``--ros-args`` when it
+    shares the process with other nodes (composition), None for the process-wide ones."""
     import rclpy
-    from drillarm_msgs_py.node_support import ParameterError, run_node
+    from drillarm_msgs_py.node_support import NodeSpec, ParameterError
     from rclpy.parameter import Parameter
 
     state: dict[str, Recorder] = {}
 
-    def make_node():
-        node = rclpy.create_node("recorder_node")
+    def make_node(**kw):
+        node = rclpy.create_node("recorder_node", **kw)
         # The recorder needs no ROS clock; a sim-time /clock subscription would only cost CPU.
         node.set_parameters([Parameter("use_sim_time", value=False)])
         try:
@@ -379,10 +382,16 @@ def main(argv: list[str] | None = None) -> int:
         if "rec" in state:
             state["rec"].close()  # MCAP summary and metadata.yaml, also after an error
 
-    # SIGINT/SIGTERM only set a flag checked between spin slices (run_node), so both always
+    return NodeSpec("recorder_node", make_node, cli_args, after_stop=drain, cleanup=close)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from drillarm_msgs_py.node_support import run_nodes
+
+    # SIGINT/SIGTERM only set a flag checked between spin slices (run_nodes), so both always
     # finalise the bag: rclpy's own handlers raise KeyboardInterrupt, which can be swallowed
     # inside a callback, and a background job of a non-interactive shell ignores SIGINT.
-    return run_node(make_node, "recorder_node", argv, after_stop=drain, cleanup=close)
+    return run_nodes([component()], argv)
 
 
 if __name__ == "__main__":

@@ -68,7 +68,7 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.node_support import ParameterError, float_range, run_node
+from drillarm_msgs_py.node_support import NodeSpec, ParameterError, float_range, run_nodes
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.timing import DelayStats
 from rcl_interfaces.msg import (
@@ -680,9 +680,15 @@ class ControllerNode(Node):
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
 
 
+def component(cli_args: list[str] | None = None) -> NodeSpec:
+    """controller_node as one node of a process (``run_nodes``); ``cli_args``: its own ``--ros-args`` when
+    it shares the process with other nodes (composition), None for the process-wide ones."""
+    return NodeSpec("controller_node", ControllerNode, cli_args)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run``: spin ControllerNode until its run ends or SIGINT/SIGTERM."""
-    return run_node(ControllerNode, "controller_node", args)
+    return run_nodes([component()], args)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,9 @@
 """What every drillarm node process shares: parameter errors and ranges, and the ``main()`` loop.
 
+``run_nodes`` spins one or several nodes (composition: one process, one EventsExecutor, each
+node with its own name, parameters and topics) and is the only place that owns signals and
+spin; ``run_node`` is its one-node form that each node's ``main()`` calls.
+
 The loop owns SIGINT/SIGTERM: the handler only sets a flag, checked between bounded spin slices,
 so a stop never lands inside a callback (rclpy's own handler shuts the context down under a
 running timer callback, whose publish then raises; and a background job of a non-interactive
@@ -9,8 +13,12 @@ from a crash.
 """
 from __future__ import annotations
 
+import os
 import signal
-from collections.abc import Callable
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 
@@ -35,18 +43,89 @@ def integer_range(lo: int, hi: int) -> list[IntegerRange]:
     return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
+@dataclass
+class NodeSpec:
+    """One node of a process: how to build it and what it needs around the spin loop.
+
+    ``make_node(**kw)`` builds the node; ``kw`` is ``cli_args=<cli_args>`` when ``cli_args`` is
+    given (the node's own ``--ros-args``: name remap, ``-p`` overrides, params files, as
+    ``ros2 run`` would pass them; composition), else empty (the process-wide arguments
+    apply). ``after_stop(spin, signals)`` runs once the loop has ended (e.g. the recorder
+    drains its queues): ``spin(timeout_s)`` spins one slice of the shared executor,
+    ``signals`` lists the stop signals received so far (a second one should cut it short).
+    ``cleanup()`` runs last, also after an error (e.g. the recorder finalises its bag).
+    """
+
+    name: str
+    make_node: Callable[..., object]
+    cli_args: list[str] | None = None
+    after_stop: Callable[[Callable[[float], None], list[int]], None] | None = None
+    cleanup: Callable[[], None] | None = None
+
+
 def run_node(make_node: Callable[[], object], name: str, args: list[str] | None = None, *,
              after_stop: Callable[[Callable[[float], None], list[int]], None] | None = None,
              cleanup: Callable[[], None] | None = None) -> int:
     """Initialise rclpy, build the node, spin it until it is ``done`` or stopped; the exit code.
 
-    ``make_node`` raises ``ParameterError`` for an invalid parameter (logged as fatal, exit
-    ``EXIT_INVALID_PARAMETERS``). The node may have a ``done`` flag (its run is over) and an
-    ``exit_code`` (returned; 0 if it has none). ``after_stop(spin, signals)`` runs once the
-    loop has ended (e.g. the recorder drains its queues): ``spin(timeout_s)`` spins one slice,
-    ``signals`` lists the stop signals received so far (a second one should cut it short).
-    ``cleanup()`` runs last, also after an error (e.g. the recorder finalises its bag).
+    One node per process (``ros2 run``): ``run_nodes`` with a single ``NodeSpec``.
     """
+    return run_nodes([NodeSpec(name, make_node, None, after_stop, cleanup)], args)
+
+
+def failed_node_line(name: str, exc: BaseException) -> str:
+    """The one log line that names a node whose callback raised (launchers look for it)."""
+    return f"node {name} failed: {type(exc).__name__}: {exc}"
+
+
+def culprit(exc: BaseException, nodes: dict[str, object]) -> str | None:
+    """Which of ``nodes`` (name -> node) raised ``exc`` out of the executor, from its traceback.
+
+    The outermost frame whose ``self`` is one of the nodes, or an object holding one in its
+    ``node`` attribute (e.g. the recorder's ``Recorder``), names it; else the outermost frame
+    in the module of a node's class. None if neither (a callback of no known node).
+    """
+    by_id = {id(n): name for name, n in nodes.items()}
+    files = {}
+    for name, n in nodes.items():
+        mod = sys.modules.get(type(n).__module__)
+        f = getattr(mod, "__file__", None)
+        if f and not type(n).__module__.startswith("rclpy"):
+            files.setdefault(os.path.realpath(f), name)
+    by_file = None
+    tb = exc.__traceback__
+    while tb is not None:
+        fr = tb.tb_frame
+        obj = fr.f_locals.get("self")
+        for cand in (obj, getattr(obj, "node", None)):
+            if cand is not None and id(cand) in by_id:
+                return by_id[id(cand)]
+        if by_file is None:
+            by_file = files.get(os.path.realpath(fr.f_code.co_filename))
+        tb = tb.tb_next
+    return by_file
+
+
+def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
+              grace_after: Callable[[str], float] | None = None, process_name: str | None = None) -> int:
+    """Initialise rclpy, build the nodes, spin them in ONE executor until one is ``done`` or
+    the process is stopped; the exit code. The single owner of signals and spin.
+
+    A node may have a ``done`` flag (its run is over: the loop ends for all) and an
+    ``exit_code`` (the first non-zero one is returned; 0 if none). Nodes are built in the
+    given order; ``make_node`` raising ``ParameterError`` is logged as fatal (exit
+    ``EXIT_INVALID_PARAMETERS``), any other exception while building as an error (exit 1),
+    naming the node, and the nodes built so far are cleaned up.
+
+    A callback that raises (composition: several nodes share the executor) does not kill the
+    others silently: the node it belongs to is named (``culprit``) in an error line
+    (``failed_node_line``) with the traceback and taken out of the executor; the others keep
+    spinning for ``grace_after(name)`` s more (0 by default; a launcher keeps plant and
+    recorder running so the bag shows the arm's response), then every ``after_stop`` and
+    ``cleanup`` runs (the bag is finalised) and the exit code is 1.
+    """
+    import traceback
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
@@ -57,39 +136,92 @@ def run_node(make_node: Callable[[], object], name: str, args: list[str] | None 
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, _frame: stop.append(signum))
-    node = None
+    log = rclpy.logging.get_logger(process_name or specs[0].name)
+    built: list[tuple[NodeSpec, object]] = []
     code = 0
     try:
-        try:
-            node = make_node()
-        except ParameterError as exc:
-            rclpy.logging.get_logger(name).fatal(f"invalid parameters, not starting: {exc}")
-            return EXIT_INVALID_PARAMETERS
+        for spec in specs:
+            try:
+                node = spec.make_node(**({} if spec.cli_args is None else {"cli_args": list(spec.cli_args)}))
+            except ParameterError as exc:
+                rclpy.logging.get_logger(spec.name).fatal(f"invalid parameters, not starting: {exc}")
+                return EXIT_INVALID_PARAMETERS
+            except Exception as exc:  # noqa: BLE001 - name the node, then clean up the others
+                log.error(f"{failed_node_line(spec.name, exc)} (while starting)\n{traceback.format_exc()}")
+                return 1
+            built.append((spec, node))
+        nodes = {spec.name: node for spec, node in built}
         ex = EventsExecutor()
-        ex.add_node(node)
+        for node in nodes.values():
+            ex.add_node(node)
         never = Future()
 
         def spin(timeout_s: float) -> None:
             ex.spin_until_future_complete(never, timeout_sec=timeout_s)
 
+        def running() -> bool:
+            return rclpy.ok() and not stop and not any(getattr(n, "done", False) for n in nodes.values())
+
+        failed: list[str] = []
+
+        def fail(exc: Exception) -> str:
+            """A callback raised out of the executor: name its node, take that node out."""
+            nonlocal code
+            name = culprit(exc, {k: v for k, v in nodes.items() if k not in failed}) or "<unknown>"
+            log.error(f"{failed_node_line(name, exc)}; stopping the run\n{traceback.format_exc()}")
+            code = 1
+            if name in nodes and name not in failed:
+                failed.append(name)
+                ex.remove_node(nodes[name])
+            return name
+
+        def spin_after_stop(timeout_s: float) -> None:
+            try:
+                spin(timeout_s)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - another node's callback, not the hook's
+                fail(exc)
+
+        grace_end: float | None = None
         # Bounded slices that loop in C++ (EventsExecutor.spin() of rclpy 7.1.6 neither runs
         # callbacks nor stops on SIGINT; spin_once costs a Python round trip per callback).
-        while rclpy.ok() and not getattr(node, "done", False) and not stop:
-            spin(SPIN_SLICE_S)
-        if after_stop is not None and rclpy.ok():
-            after_stop(spin, stop)
-        code = int(getattr(node, "exit_code", 0))
+        while running() and (grace_end is None or time.monotonic() < grace_end):
+            try:
+                spin(SPIN_SLICE_S if grace_end is None else min(SPIN_SLICE_S, grace_end - time.monotonic()))
+            except (KeyboardInterrupt, ExternalShutdownException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - a node's callback raised: name it, stop the run
+                name = fail(exc)
+                left = [k for k in nodes if k not in failed]
+                grace = float(grace_after(name)) if grace_after is not None and left else 0.0
+                if grace <= 0:
+                    break
+                if grace_end is None:
+                    log.warning(f"{', '.join(left)} keep running for {grace:g} s")
+                    grace_end = time.monotonic() + grace
+        for spec, _node in built:
+            if spec.after_stop is not None and spec.name not in failed and rclpy.ok():
+                try:
+                    spec.after_stop(spin_after_stop, stop)
+                except Exception as exc:  # noqa: BLE001 - the remaining hooks and cleanups still run
+                    log.error(f"{failed_node_line(spec.name, exc)} (after the stop)\n"
+                              f"{traceback.format_exc()}")
+                    code = 1
+        for _, node in built:
+            code = code or int(getattr(node, "exit_code", 0))
         ex.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if cleanup is not None:
-            try:
-                cleanup()
-            except Exception as exc:  # noqa: BLE001 - report it, and still tear the node down
-                rclpy.logging.get_logger(name).error(f"cleanup failed: {type(exc).__name__}: {exc}")
-                code = code or 1
-        if node is not None:
+        for spec, _node in reversed(built):
+            if spec.cleanup is not None:
+                try:
+                    spec.cleanup()
+                except Exception as exc:  # noqa: BLE001 - report it, and still tear the node down
+                    rclpy.logging.get_logger(spec.name).error(f"cleanup failed: {type(exc).__name__}: {exc}")
+                    code = code or 1
+        for _, node in reversed(built):
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -83,7 +83,7 @@ from dataclasses import fields, replace
 
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.node_support import ParameterError, float_range, integer_range, run_node
+from drillarm_msgs_py.node_support import NodeSpec, ParameterError, float_range, integer_range, run_nodes
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
 from rcl_interfaces.msg import (
     ParameterDescriptor,
@@ -688,9 +688,15 @@ class PlantNode(Node):
         self.pub_diag.publish(cv.diagnostic_array(ns, statuses))
 
 
+def component(cli_args: list[str] | None = None) -> NodeSpec:
+    """plant_node as one node of a process (``run_nodes``); ``cli_args``: its own ``--ros-args`` when
+    it shares the process with other nodes (composition), None for the process-wide ones."""
+    return NodeSpec("plant_node", PlantNode, cli_args)
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``ros2 run``: spin PlantNode until its run ends or SIGINT/SIGTERM."""
-    return run_node(PlantNode, "plant_node", args)
+    return run_nodes([component()], args)
 
 
 if __name__ == "__main__":
