@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Main job: bootstrap (first run installs everything), then run the graph and score it.
-#   ./run.sh [--scenario S ...] [--controller NAME] [--mode lockstep|realtime] [--out DIR]
+#   ./run.sh [--scenario S ...] [--controller NAME] [--mode lockstep|realtime]
+#            [--layout composed|composed_control|processes] [--out DIR]   (all passed to the launcher)
 set -euo pipefail
 cd "$(dirname "$0")"
 source scripts/bootstrap.sh

@@ -1,7 +1,9 @@
-"""Start the drillarm nodes as separate processes, watch them, stop them cleanly.
+"""Start the drillarm nodes as processes, watch them, stop them cleanly.
 
 No rclpy here: a node is found exactly as ``ros2 run <pkg> <exe>`` finds it, through the
-ament index (``<prefix>/lib/<pkg>/<exe>``), and configured with ``--ros-args -p``.
+ament index (``<prefix>/lib/<pkg>/<exe>``), and configured with ``--ros-args -p``. A
+``ComposedProcess`` runs several such nodes in one process (``drillarm_bringup compose``),
+each with the same ``--ros-args`` it gets in its own process.
 """
 from __future__ import annotations
 
@@ -125,6 +127,23 @@ class NodeProcess:
         if self.log_path is None or not self.log_path.exists():
             return ""
         return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+
+
+@dataclass
+class ComposedProcess(NodeProcess):
+    """Several nodes in one process and one executor (``ros2 run drillarm_bringup compose``):
+    each ``member`` keeps the name, parameters and params files of its own process."""
+
+    members: list[NodeProcess] = field(default_factory=list)
+    compose_args: list[str] = field(default_factory=list)
+    """The composer's own options (``--grace S``, ``--fault-raise NODE@T``)."""
+
+    def command(self) -> list[str]:
+        cmd = [str(executable(self.package, self.exe)), *self.compose_args]
+        for m in self.members:
+            executable(m.package, m.exe)  # the node is installed as for ros2 run
+            cmd += ["--node", f"{m.package}/{m.exe}", *ros_args(m.params, m.params_files, node_name=m.name)]
+        return cmd
 
 
 def wait_any_exit(nodes: Sequence[NodeProcess], timeout_s: float, poll_s: float = 0.05) -> NodeProcess | None:

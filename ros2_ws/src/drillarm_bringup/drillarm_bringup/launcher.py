@@ -2,16 +2,25 @@
 
 ``./run.sh`` calls this; it is also ``ros2 run drillarm_bringup launch``::
 
-    launch [--scenario S ...] [--controller NAME] [--mode lockstep|realtime] [--out DIR]
+    launch [--scenario S ...] [--controller NAME] [--mode lockstep|realtime]
+           [--layout composed|composed_control|processes] [--out DIR]
 
-For each scenario it starts ``recorder_node``, ``controller_node`` and ``plant_node`` as
-separate processes (the plant waits in lockstep until controller and recorder subscribe,
-so no sample is lost), shows progress (simulated time and real-time factor), and stops
-them at the scenario's end: the plant exits by itself, then the controller and recorder
-get SIGINT (the recorder finalises the bag). When a node dies early, plant and recorder
-keep running for a grace period so the bag shows the response, then everything stops and
-the launcher exits non-zero. Finally the bag analysis writes ``scores.json``,
-``report.md`` and the plots into the output folder and prints the table.
+For each scenario it starts ``recorder_node``, ``controller_node`` and ``plant_node`` (the
+plant waits in lockstep until controller and recorder subscribe, so no sample is lost),
+shows progress (simulated time and real-time factor), and stops them at the scenario's
+end: the plant exits by itself, then the controller and recorder get SIGINT (the recorder
+finalises the bag). When a node dies early, plant and recorder keep running for a grace
+period so the bag shows the response, then everything stops and the launcher exits
+non-zero. Finally the bag analysis writes ``scores.json``, ``report.md`` and the plots
+into the output folder and prints the table.
+
+Process layout (``--layout``, SPEC 8.5): ``processes`` runs each node in its own process
+(what a robot runs; the default in realtime); ``composed`` runs all three in one process and
+one executor (``drillarm_bringup compose``; the default in lockstep, several times faster
+since no message needs a cross-process wake-up); ``composed_control`` runs plant and
+controller in one process and the recorder in its own (realtime measurements of the control
+loop without the recorder in its executor). Every layout uses the same node classes with the
+same names, parameters and topics: the bags hold the same messages.
 """
 from __future__ import annotations
 
@@ -26,9 +35,20 @@ from pathlib import Path
 
 from drillarm_plant.scenarios import list_scenarios, load_scenario
 
-from .graph import NodeProcess, wait_any_exit
+from .graph import ComposedProcess, NodeProcess, wait_any_exit
 
 MODES = ("lockstep", "realtime")
+LAYOUTS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "composed": (("recorder", "controller", "plant"),),
+    "composed_control": (("recorder",), ("controller", "plant")),
+    "processes": (("recorder",), ("controller",), ("plant",)),
+}
+"""Process layout -> the processes in start order, each the nodes it runs (in build order)."""
+
+
+def default_layout(mode: str) -> str:
+    """composed in lockstep (speed), processes in realtime (what a robot runs)."""
+    return "composed" if mode == "lockstep" else "processes"
 DEFAULT_SCENARIOS = ("paper_slew", "paper_pitch")
 
 
@@ -52,6 +72,17 @@ class RunSpec:
     plant_params: dict[str, object] = field(default_factory=dict)
     controller_params: dict[str, object] = field(default_factory=dict)
     progress: bool = True
+    layout: str | None = None
+    """Process layout (``LAYOUTS``); None: ``default_layout(mode)``."""
+    compose_args: list[str] = field(default_factory=list)
+    """Extra options of the composed processes (tests: ``--fault-raise NODE@T``)."""
+
+    @property
+    def process_layout(self) -> str:
+        layout = self.layout or default_layout(self.mode)
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+        return layout
 
     @property
     def bag_name(self) -> str:
@@ -90,6 +121,40 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
                 "controller": spec.controller, "mode": spec.mode},
         log_path=logs / "recorder_node.log")
     return {"recorder": recorder, "controller": controller, "plant": plant}
+
+
+def make_processes(spec: RunSpec) -> tuple[list[NodeProcess], dict[str, NodeProcess]]:
+    """The processes of one run in start order (``spec.process_layout``) and, per node key,
+    the process that runs it (not started). A group of several nodes is a ComposedProcess
+    whose log is ``<node>+<node>....log`` beside the single nodes' logs."""
+    nodes = make_nodes(spec)
+    procs: list[NodeProcess] = []
+    host: dict[str, NodeProcess] = {}
+    for group in LAYOUTS[spec.process_layout]:
+        members = [nodes[k] for k in group]
+        if len(members) == 1:
+            proc = members[0]
+        else:
+            names = [m.name for m in members]
+            proc = ComposedProcess(
+                f"composed process ({', '.join(names)})", "drillarm_bringup", "compose", members=members,
+                compose_args=["--grace", repr(grace_period(spec)), *spec.compose_args],
+                log_path=members[0].log_path.parent / ("+".join(names) + ".log"))
+        procs.append(proc)
+        host.update(dict.fromkeys(group, proc))
+    return procs, host
+
+
+def failed_nodes(proc: NodeProcess) -> list[str]:
+    """The ``node <name> failed: ...`` lines (node_support.failed_node_line) of a process log."""
+    if proc.log_path is None or not proc.log_path.exists():
+        return []
+    out = []
+    for line in proc.log_path.read_text(errors="replace").splitlines():
+        i = line.find("]: node ")
+        if i >= 0 and " failed: " in line:
+            out.append(line[i + 3:])
+    return out
 
 
 def _progress_bar(total_s: float, enabled: bool):
@@ -139,7 +204,7 @@ def run_graph(spec: RunSpec) -> Path:
     if bag_dir.exists():
         raise LaunchError(f"{bag_dir} exists already; choose another --out (bags are never overwritten)")
     spec.out_dir.mkdir(parents=True, exist_ok=True)
-    nodes = make_nodes(spec)
+    procs, host = make_processes(spec)
     env = _env()
     started: list[NodeProcess] = []
     interrupted = False
@@ -153,10 +218,10 @@ def run_graph(spec: RunSpec) -> Path:
     t0 = time.monotonic()
     failure: str | None = None
     try:
-        for key in ("recorder", "controller", "plant"):
-            nodes[key].start(env)
-            started.append(nodes[key])
-        plant = nodes["plant"]
+        for proc in procs:
+            proc.start(env)
+            started.append(proc)
+        plant = host["plant"]
         last_t = 0.0
         while True:
             dead = wait_any_exit(started, timeout_s=0.25)
@@ -173,7 +238,8 @@ def run_graph(spec: RunSpec) -> Path:
                 continue
             if dead is plant and dead.returncode == 0:
                 break  # normal end of the scenario
-            failure = (f"{dead.name} exited with code {dead.returncode} before the scenario ended"
+            why = "".join(f"\n{line}" for line in failed_nodes(dead))
+            failure = (f"{dead.name} exited with code {dead.returncode} before the scenario ended{why}"
                        f"\n--- last lines of its log ({dead.log_path}) ---\n{dead.tail()}")
             if dead is not plant and plant.alive():
                 # Keep plant and recorder running so the bag shows how the arm responds; a lockstep
@@ -184,12 +250,13 @@ def run_graph(spec: RunSpec) -> Path:
         if bar is not None:
             bar.close()
         for key in ("controller", "plant", "recorder"):
-            nodes[key].stop()
+            host[key].stop()  # a composed process: SIGINT once, it stops its nodes in order
         for s, h in old.items():
             signal.signal(s, h)
-    rec_rc = nodes["recorder"].returncode
-    if failure is None and rec_rc not in (0, None):
-        failure = f"recorder_node exited with code {rec_rc}\n{nodes['recorder'].tail()}"
+    rec = host["recorder"]
+    if failure is None and rec.returncode not in (0, None):
+        why = "".join(f"\n{line}" for line in failed_nodes(rec))
+        failure = f"{rec.name} exited with code {rec.returncode}{why}\n{rec.tail()}"
     if failure is not None:
         raise LaunchError(failure)
     return bag_dir
@@ -212,6 +279,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--controller", default="pltv_mpc",
                    help="named controller configuration (default pltv_mpc)")
     p.add_argument("--mode", choices=MODES, default="lockstep", help="clock mode (default lockstep)")
+    p.add_argument("--layout", choices=tuple(LAYOUTS),
+                   help="process layout: composed (all nodes in one process), composed_control (plant and "
+                        "controller in one, recorder separate) or processes (one per node); default composed "
+                        "in lockstep, processes in realtime")
     p.add_argument("--out", type=Path, help="output folder (default runs/<timestamp>/)")
     p.add_argument("--params-file", type=Path, action="append", default=[],
                    help="extra controller_node parameter YAML (e.g. a tuning result)")
@@ -229,9 +300,10 @@ def main(argv: list[str] | None = None) -> int:
     bags: list[Path] = []
     for name in scenarios:
         spec = RunSpec(scenario=name, controller=args.controller, mode=args.mode, out_dir=out,
-                       grace_s=args.grace, params_files=args.params_file,
+                       grace_s=args.grace, params_files=args.params_file, layout=args.layout,
                        progress=not args.no_progress and sys.stderr.isatty())
-        print(f"[launch] {name}: {args.controller}, {args.mode} -> {out / spec.bag_name}", flush=True)
+        print(f"[launch] {name}: {args.controller}, {args.mode}, {spec.process_layout} -> "
+              f"{out / spec.bag_name}", flush=True)
         t0 = time.monotonic()
         try:
             bags.append(run_graph(spec))

@@ -1,14 +1,15 @@
 """Reproduce the paper's comparisons (its Tables 2-7) on this plant with one command.
 
-``ros2 run drillarm_bringup reproduce [--out DIR] [--offline] [--retune]``
+``ros2 run drillarm_bringup reproduce [--out DIR] [--offline] [--retune] [--layout L]``
 
 Runs every case of the paper on both axes (paper_slew, paper_pitch) through the real
-ROS 2 graph in lockstep (``--offline``: the offline simulator, bit-identical to lockstep
-by test), scores each bag with the SPEC 6 metrics and writes ``report.md``: each table
-beside the paper's numbers, the improvement ratios beside the paper's, plots like its
-Figures 10-15, and a verdict per claim. The tuned parameters ship in the repository
-(configurations ``pltv_mpc``, ``pid_tuned``, ``adrc_tuned``), so no tuning is needed;
-``--retune`` redoes the tuning first (PSO, SPEC 4.3/4.4) and uses its result.
+ROS 2 graph in lockstep (``--layout``: the launcher's process layout, default composed;
+``--offline``: the offline simulator, bit-identical to lockstep by test), scores each bag
+with the SPEC 6 metrics and writes ``report.md``: each table beside the paper's numbers,
+the improvement ratios beside the paper's, plots like its Figures 10-15, and a verdict per
+claim. The tuned parameters ship in the repository (configurations ``pltv_mpc``,
+``pid_tuned``, ``adrc_tuned``), so no tuning is needed; ``--retune`` redoes the tuning
+first (PSO, SPEC 4.3/4.4) and uses its result.
 
 The paper's "ITAE" column equals 40 x MEAE in every row, i.e. it is the IAE of a 40 s run
 (SPEC 6 Note): we report true ITAE and IAE, and compare the paper's column with our IAE.
@@ -77,13 +78,13 @@ def _run_offline(axis: str, case: str) -> Series:
     return Series(tr.t, tr.r, tr.y, tr.u, dict(tr.metrics), tr.status)
 
 
-def _run_graph(axis: str, case: str, bag_root: Path) -> Series:
+def _run_graph(axis: str, case: str, bag_root: Path, layout: str | None = None) -> Series:
     from .analysis import axis_metrics, load_run
     from .launcher import RunSpec, run_graph
     bag = bag_root / f"{SCENARIO[axis]}_{case}_lockstep"
     if not bag.exists():  # re-use finished bags of an interrupted reproduce
         bag = run_graph(RunSpec(scenario=SCENARIO[axis], controller=case, out_dir=bag_root,
-                                progress=sys.stderr.isatty()))
+                                progress=sys.stderr.isatty(), layout=layout))
     run = load_run(bag)
     ax = run.axes[axis]
     met, _details = axis_metrics(ax, run.period_s)  # skips (and counts) samples missing in the bag
@@ -221,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="output folder (default runs/reproduce-<timestamp>/)")
     ap.add_argument("--offline", action="store_true", help="offline simulator instead of the ROS graph")
     ap.add_argument("--retune", action="store_true", help="redo PSO/ITAE tuning first (long)")
+    from .launcher import LAYOUTS, default_layout
+    ap.add_argument("--layout", choices=tuple(LAYOUTS),
+                    help="process layout of the graph runs (launcher --layout; default composed)")
     ap.add_argument("--axis", choices=("slew", "pitch"), action="append", help="only this axis (repeatable)")
     args = ap.parse_args(argv)
     out = args.out or Path("runs") / f"reproduce-{_dt.datetime.now():%Y%m%d-%H%M%S}"
@@ -234,13 +238,14 @@ def main(argv: list[str] | None = None) -> int:
         for case in CASES:
             print(f"[reproduce] {axis}: {case}", flush=True)
             runs[(axis, case)] = (_run_offline(axis, case) if args.offline
-                                  else _run_graph(axis, case, out / "bags"))
+                                  else _run_graph(axis, case, out / "bags", args.layout))
     if set(axes) != {"slew", "pitch"}:
         print("[reproduce] report needs both axes; metrics only:", flush=True)
         for (a, c), s in runs.items():
             print(f"  {a:5s} {c:16s} MEAE {s.metrics['MEAE']:.4e}")
         return 0
-    rep = write_report(runs, out, "offline simulator" if args.offline else "ROS 2 graph, lockstep")
+    rep = write_report(runs, out, "offline simulator" if args.offline else
+                       f"ROS 2 graph, lockstep, {args.layout or default_layout('lockstep')} layout")
     print(rep.read_text())
     return 0
 
