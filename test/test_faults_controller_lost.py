@@ -167,8 +167,9 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
 
     scn = write_scenario(tmp_path, duration_s=6.0)
     out = tmp_path / "runs"
+    # a SIGKILL of one node needs one process per node (the lockstep default is composed)
     spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="lockstep", out_dir=out,
-                   progress=False)
+                   progress=False, layout="processes")
     plant_log = out / "logs" / spec.bag_name / "plant_node.log"
     killed: dict[str, float] = {}
 
