@@ -1,4 +1,4 @@
-"""Process layouts of the graph (launcher ``--layout``, SPEC 8.5), real nodes over real DDS.
+"""Process layouts of the graph (launcher ``--layout``, SPEC 8.1), real nodes over real DDS.
 
 The same lockstep run (bolt_pattern, both axes, noisy sensors, off-nominal plant, load step
 at 1 s; shortened) through ``run_graph`` in each layout: ``processes`` (one process per node),

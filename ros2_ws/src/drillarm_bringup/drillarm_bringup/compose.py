@@ -11,7 +11,7 @@ it gets the same name, parameters and topics as when it runs alone. The node is 
 class as in its own process: ``PKG.EXE.component(cli_args)`` (a
 ``drillarm_msgs_py.node_support.NodeSpec``), built in the given order and spun with the others
 by ``node_support.run_nodes`` in one rclpy EventsExecutor. A message between two composed
-nodes then needs no cross-process wake-up (SPEC 8.5): the lockstep loop runs several times
+nodes then needs no cross-process wake-up (SPEC 8.1): the lockstep loop runs several times
 faster than with one process per node.
 
 The run ends when a node is ``done`` (the plant at the scenario's end, ``exit_at_end``) or on

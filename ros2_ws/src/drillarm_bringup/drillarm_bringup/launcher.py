@@ -14,7 +14,7 @@ period so the bag shows the response, then everything stops and the launcher exi
 non-zero. Finally the bag analysis writes ``scores.json``, ``report.md`` and the plots
 into the output folder and prints the table.
 
-Process layout (``--layout``, SPEC 8.5): ``processes`` runs each node in its own process
+Process layout (``--layout``, SPEC 8.1): ``processes`` runs each node in its own process
 (what a robot runs; the default in realtime); ``composed`` runs all three in one process and
 one executor (``drillarm_bringup compose``; the default in lockstep, several times faster
 since no message needs a cross-process wake-up); ``composed_control`` runs plant and
@@ -38,6 +38,7 @@ from drillarm_plant.scenarios import list_scenarios, load_scenario
 from .graph import ComposedProcess, NodeProcess, wait_any_exit
 
 MODES = ("lockstep", "realtime")
+DEFAULT_SCENARIOS = ("paper_slew", "paper_pitch")
 LAYOUTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "composed": (("recorder", "controller", "plant"),),
     "composed_control": (("recorder",), ("controller", "plant")),
@@ -49,7 +50,6 @@ LAYOUTS: dict[str, tuple[tuple[str, ...], ...]] = {
 def default_layout(mode: str) -> str:
     """composed in lockstep (speed), processes in realtime (what a robot runs)."""
     return "composed" if mode == "lockstep" else "processes"
-DEFAULT_SCENARIOS = ("paper_slew", "paper_pitch")
 
 
 class LaunchError(RuntimeError):
