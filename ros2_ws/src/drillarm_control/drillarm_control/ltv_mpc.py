@@ -1,4 +1,4 @@
-"""LTV-MPC with OSQP (SPEC 4.2; paper 3.1).
+"""LTV-MPC with a dense QP solver, DAQP (default) or OSQP (SPEC 4.2; paper 3.1).
 
 Every period, at the ESO state x0 = [z1, z2, z3] and the last input u(k-1):
 
@@ -15,13 +15,14 @@ Every period, at the ESO state x0 = [z1, z2, z3] and the last input u(k-1):
    + rho eps^2, with y in rad or m and u, du in **mA** (the paper's scale, SPEC 4.2);
 6. constraints |u_i| <= u_lim, |du_i| <= du_max, y_min - eps <= y_i <= y_max + eps, eps >= 0.
 
-OSQP is set up once (fixed sparsity of P and A); each period only the numeric values
-(Px, Ax, q, l, u) are updated, and the solver is warm-started from the shifted previous
-plan. OSQP runs with a fixed adaptive-rho interval and no time limit, so the result is a
-deterministic function of the inputs (OSQP's default interval is derived from the measured
-setup time, which would make runs irreproducible).
+The QP is filled in OSQP's sparse form (fixed pattern); the solver backend
+(:mod:`drillarm_control.qp_backends`, setting ``mpc.solver``) takes it in its own form:
+DAQP as dense H, f, A with the du and slack bounds as simple bounds, set up once and
+hot-started from the previous working set; OSQP set up once with only the numeric values
+updated, warm-started from the shifted previous plan, with a fixed adaptive-rho interval.
+Neither has a time limit, so the result is a deterministic function of the inputs.
 
-A solve that does not report 'solved' (or returns non-finite numbers) is never applied:
+A solve that the backend does not certify (or that returns non-finite numbers) is never applied:
 the controller uses the next move of the previous plan (shifted), or holds u(k-1) when no
 plan is left, and counts the fallback.
 """
@@ -29,15 +30,15 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
-import scipy.sparse as sp
 from numba import njit
 
 from . import kernels as K
 from .model import AxisModel
+from .qp_backends import SOLVERS, make_backend
 
 _INF = 1e30
 _SLACK_SCALE = 1e-3   # eps = _SLACK_SCALE * s: slack variable s in mrad / mm (QP conditioning)
@@ -74,7 +75,9 @@ class MPCParams:
     eps_rel: float = 1e-7
     """OSQP relative tolerance."""
     max_iter: int = 1000
-    """OSQP iteration limit; reaching it counts as a failed solve (fallback)."""
+    """Iteration limit of the QP solver; reaching it counts as a failed solve (fallback)."""
+    solver: str = SOLVERS[0]
+    """QP solver backend: 'daqp' (dense dual active set) or 'osqp' (ADMM), qp_backends.py."""
 
     def validate(self, prefix: str = "mpc") -> MPCParams:
         def bad(msg: str) -> None:
@@ -101,6 +104,8 @@ class MPCParams:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 bad(f"{name} must be a finite number > 0, got {v!r}")
+        if self.solver not in SOLVERS:
+            bad(f"solver must be one of {SOLVERS}, got {self.solver!r}")
         if not (math.isfinite(self.y_min) and math.isfinite(self.y_max) and self.y_min < self.y_max):
             bad(f"need y_min < y_max, got {self.y_min!r}, {self.y_max!r}")
         return self
@@ -152,12 +157,12 @@ def work_layout(np_: int, nc: int, n_px: int, n_ax: int) -> dict[str, slice]:
 
 @njit(cache=True)
 def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
-    """Fill the OSQP vectors (Px, q, Ax, l, u) of one period into ``work``.
+    """Fill the QP vectors (OSQP form: Px, q, Ax, l, u) of one period into ``work``.
 
     Layout of ``work``: :func:`work_layout`; settings in ``cfg`` (``C_*`` indices). Returns
-    False if any number is non-finite or a bound pair is crossed (the QP is then not sent to
-    OSQP and the controller falls back). Units: u_prev in A; decision variables du in mA and
-    the slack in mrad/mm.
+    False if any number is non-finite or a bound pair is crossed (:func:`check_qp`; the QP is
+    then not sent to the solver and the controller falls back). Units: u_prev in A; decision
+    variables du in mA and the slack in mrad/mm.
     """
     np_ = int(cfg[C_NP])
     nc = int(cfg[C_NC])
@@ -278,19 +283,26 @@ def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
         uv[2 * nc + np_ + i] = _INF
     lv[2 * nc + 2 * np_] = 0.0
     uv[2 * nc + 2 * np_] = _INF
-    for i in range(o + np_):
+    return check_qp(work, o + np_, o - np_ - 2 * m_rows, m_rows)
+
+
+@njit(cache=True)
+def check_qp(work, n_fin, l_off, m_rows):
+    """True when work[0..n_fin) are finite and every bound pair l <= u is sound (l at l_off, u after)."""
+    for i in range(n_fin):
         v = work[i]
         if not (v == v) or v == np.inf or v == -np.inf:
             return False
     for i in range(m_rows):
-        # OSQP refuses l > u, and |bounds| beyond its infinity (1e30) would be clipped into a crossing
-        if not (lv[i] <= uv[i]) or lv[i] > _INF or uv[i] < -_INF:
+        lo, hi = work[l_off + i], work[l_off + m_rows + i]
+        # solvers refuse l > u, and |bounds| beyond their infinity (1e30) would be clipped into a crossing
+        if not (lo <= hi) or lo > _INF or hi < -_INF:
             return False
     return True
 
 
 class LTVMPC:
-    """Condensed LTV-MPC of one axis solved by OSQP (set up once, updated every period)."""
+    """Condensed LTV-MPC of one axis; the QP solver backend is set up once and updated every period."""
 
     def __init__(self, model: AxisModel, params: MPCParams, ts: float, friction_at_state: bool = False):
         params.validate()
@@ -307,6 +319,7 @@ class LTVMPC:
         self._px, self._q, self._ax = w[lay["px"]], w[lay["q"]], w[lay["ax"]]
         self._l, self._u = w[lay["l"]], w[lay["u"]]
         self._yfree, self._srsp = w[lay["yfree"]], w[lay["srsp"]]
+        self._n_fin, self._l_off = lay["srsp"].stop, lay["l"].start
         cfg = np.zeros(13)
         cfg[C_NP], cfg[C_NC], cfg[C_Q], cfg[C_R], cfg[C_S], cfg[C_RHO] = (
             params.Np, params.Nc, params.Q, params.R, params.S, params.rho)
@@ -315,34 +328,29 @@ class LTVMPC:
         cfg[C_FRIC], cfg[C_TS], cfg[C_NSUB] = float(self.friction_at_state), self.ts, params.nsub
         self._cfg = cfg
         self._ws = np.zeros(n)
-        self._raw = None
+        self.backend = make_backend(params.solver, self._pat, n, m, params)
         self.last_info = {"qp_status": "not_solved", "fallback": None, "osqp_solve_time_s": 0.0,
                           "osqp_run_time_s": 0.0, "osqp_wall_s": 0.0, "iterations": 0, "predicted_y1": 0.0}
+        """Diagnostics of the last solve. The 'osqp_*' keys (names kept for the controller's
+        diagnostics) hold the selected backend's own solve time and its run time (update + solve)."""
         self.plan = np.zeros(params.Nc)
         """Last accepted plan dU in A."""
         self._plan_left = 0
         self.fallbacks = 0
         self.solves = 0
-        self._solver = None
+        self.qp_hook: Callable[[LTVMPC], None] | None = None
+        """Called with the MPC after each QP is built and before it is checked and solved (offline
+        studies: scripts/bench_qp.py captures the QPs, the tests inject bad ones); None in service."""
 
-    def _setup(self) -> None:
+    def qp_arrays(self) -> dict[str, np.ndarray]:
+        """The current QP as dense arrays (copies): P (symmetric), q, A, l, u in OSQP's form."""
+        import scipy.sparse as sp
         p_rows, p_ptr, a_rows, a_ptr = self._pat
         n, m = self.n_var, self.n_con
-        pm = sp.csc_matrix((self._px.copy(), p_rows, p_ptr), shape=(n, n))
-        am = sp.csc_matrix((self._ax.copy(), a_rows, a_ptr), shape=(m, n))
-        s = osqp.OSQP()
-        s.setup(pm, self._q.copy(), am, self._l.copy(), self._u.copy(), verbose=False,
-                eps_abs=self.params.eps_abs, eps_rel=self.params.eps_rel, max_iter=self.params.max_iter,
-                polishing=False, warm_starting=True, adaptive_rho=True, adaptive_rho_interval=25,
-                check_termination=5, scaling=10)
-        self._solver = s
-        # The osqp 1.x Python wrapper spends ~15 us per period in update()/solve() on argument
-        # checks, derivative caches and an info namespace; the extension object underneath takes
-        # the same arrays directly. Use it when present (same solver, same numbers).
-        raw = getattr(s, "_solver", None)
-        if all(hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "warm_start", "solve", "info",
-                                          "solution")):
-            self._raw = raw
+        pu = sp.csc_matrix((self._px.copy(), p_rows, p_ptr), shape=(n, n)).toarray()
+        return {"P": pu + np.triu(pu, 1).T, "q": self._q.copy(),
+                "A": sp.csc_matrix((self._ax.copy(), a_rows, a_ptr), shape=(m, n)).toarray(),
+                "l": self._l.copy(), "u": self._u.copy()}
 
     def reset(self) -> None:
         """Forget the plan (the solver and its sparsity stay)."""
@@ -361,43 +369,26 @@ class LTVMPC:
         nc = pr.Nc
         ok_inputs = build_qp(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
                              w_seq, ref, self._work)
+        if self.qp_hook is not None:
+            self.qp_hook(self)
+            ok_inputs = check_qp(self._work, self._n_fin, self._l_off, self.n_con)
         t0 = time.perf_counter()
         status = "invalid_qp"
-        x = None
-        osqp_time = 0.0
-        osqp_run = 0.0
+        solved = False
+        qp_time = 0.0
+        qp_run = 0.0
         iters = 0
+        be = self.backend
         if ok_inputs:
             ws = self._ws
             ws[: nc - 1] = self.plan[1:]
             ws[: nc - 1] *= 1e3
             ws[nc - 1:] = 0.0
-            if self._solver is None:
-                self._setup()
-            elif self._raw is not None:
-                self._raw.update_data_vec(q=self._q, l=self._l, u=self._u)
-                self._raw.update_data_mat(P_x=self._px, P_i=None, A_x=self._ax, A_i=None)
-            else:
-                self._solver.update(q=self._q, l=self._l, u=self._u, Px=self._px, Ax=self._ax)
-            if self._raw is not None:
-                raw = self._raw
-                raw.warm_start(ws, None)
-                raw.solve()
-                info = raw.info
-                xs = raw.solution.x
-            else:
-                self._solver.warm_start(x=ws)
-                res = self._solver.solve(raise_error=False)
-                info, xs = res.info, res.x
-            status = info.status
-            osqp_time = info.solve_time
-            osqp_run = info.run_time
-            iters = info.iter
-            if info.status_val == 1 and K.all_finite(xs, nc):
-                x = xs
+            solved = be.solve(self._px, self._q, self._ax, self._l, self._u, ws)
+            status, qp_time, qp_run, iters = be.status, be.solve_time_s, be.run_time_s, be.iterations
         self.solves += 1
-        if x is not None:
-            self.plan[:] = x[:nc]
+        if solved:
+            self.plan[:] = be.x[:nc]
             self.plan *= 1e-3
             self._plan_left = nc
             du = float(self.plan[0])
@@ -419,7 +410,7 @@ class LTVMPC:
         u_new = min(max(u_prev + du, -pr.u_max), pr.u_max)
         li = self.last_info
         li["qp_status"], li["fallback"], li["iterations"] = status, fallback, iters
-        li["osqp_solve_time_s"], li["osqp_run_time_s"] = osqp_time, osqp_run
+        li["osqp_solve_time_s"], li["osqp_run_time_s"] = qp_time, qp_run
         li["osqp_wall_s"] = time.perf_counter() - t0
         li["predicted_y1"] = float(self._yfree[0] + self._srsp[0] * du * 1e3)
         return u_new - u_prev

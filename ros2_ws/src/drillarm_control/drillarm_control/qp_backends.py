@@ -1,0 +1,220 @@
+"""QP solver backends of the LTV-MPC (SPEC 4.2): DAQP (dense, dual active set) and OSQP (ADMM).
+
+Both solve the same condensed QP that :func:`drillarm_control.ltv_mpc.build_qp` fills, in
+OSQP's form
+
+    min 1/2 x' P x + q' x   s.t.  l <= A x <= u,      x = [du_0 .. du_{Nc-1} (mA), s (slack)],
+
+with the row order of :func:`drillarm_control.ltv_mpc._patterns`: Nc du bounds, Nc u bounds,
+Np y upper, Np y lower, s >= 0. Each backend takes the numbers as the solver wants them:
+
+* **daqp** (default): the first Nc rows and the last row are plain bounds of the variables, so
+  they become DAQP's *simple bounds* (no row of A, no multiplication in the dual); the other
+  Nc + 2 Np rows are the dense general constraints. H is dense (Nc + 1)^2. The workspace is set
+  up once (``daqp.Model``); every period only H, f, A and the bounds are updated, and the solve
+  hot-starts from the previous working set (DAQP keeps it when ``update`` gets no ``sense``).
+  After a failed solve the working set is cleared (cold start). DAQP's own soft constraints are
+  not used: they give every softened row its own slack, while SPEC 4.2 has one slack shared by
+  all output limits, so the two QPs differ whenever an output limit is violated.
+* **osqp**: the sparse CSC data (fixed pattern, set up once, values updated every period),
+  warm-started from the shifted previous plan, fixed adaptive-rho interval (deterministic).
+
+A backend returns True only for a solution it certifies (DAQP exit flag 1, OSQP status
+'solved') whose numbers are all finite; anything else is a failed solve that the MPC does not
+apply (fallback, counted).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from . import kernels as K
+
+SOLVERS: tuple[str, ...] = ("daqp", "osqp")
+"""Values of the ``mpc.solver`` setting; the first is the default."""
+
+DAQP_INF = 1e30
+"""DAQP's infinity (bounds at or beyond it are treated as absent), the same as OSQP's."""
+DAQP_PRIMAL_TOL = 1e-9
+"""Largest accepted constraint violation, in the row's units (mA for du/u rows, rad or m for y rows);
+far below anything that matters (du is rounded to the valve's resolution, y limits are mm/mrad wide)."""
+DAQP_DUAL_TOL = 1e-12
+"""Smallest multiplier counted as negative (DAQP's default)."""
+
+
+@njit(cache=True)
+def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
+    """OSQP-form CSC data -> DAQP's dense form (in place, no allocation).
+
+    h: (n, n) symmetric from the upper triangle in ``px``; ag: (m - nc - 1, n) general rows
+    (OSQP rows nc .. m-2); bu/bl: n simple bounds (du rows 0..nc-1, then the slack row m-1)
+    followed by the general rows' bounds.
+    """
+    n = h.shape[0]
+    nc = n - 1
+    m = lv.size
+    h[:, :] = 0.0
+    ag[:, :] = 0.0
+    for col in range(n):
+        for k in range(p_ptr[col], p_ptr[col + 1]):
+            r = p_rows[k]
+            h[r, col] = px[k]
+            h[col, r] = px[k]
+        for k in range(a_ptr[col], a_ptr[col + 1]):
+            r = a_rows[k]
+            if nc <= r < m - 1:
+                ag[r - nc, col] = ax[k]
+    for j in range(nc):
+        bu[j] = uv[j]
+        bl[j] = lv[j]
+    bu[nc] = uv[m - 1]
+    bl[nc] = lv[m - 1]
+    for r in range(nc, m - 1):
+        bu[n + r - nc] = uv[r]
+        bl[n + r - nc] = lv[r]
+
+
+class QPBackend:
+    """Interface: ``solve(px, q, ax, l, u, warm)`` -> ok; fills x, status, solve_time_s, run_time_s,
+    iterations. ``warm``: the shifted previous plan in the decision units (used by OSQP)."""
+
+    name = ""
+
+    def __init__(self, pattern: tuple, n: int, m: int, params) -> None:
+        self.p_rows, self.p_ptr, self.a_rows, self.a_ptr = pattern
+        self.n, self.m, self.params = n, m, params
+        self.x = np.zeros(n)
+        self.status = "not_solved"
+        self.solve_time_s = 0.0
+        self.run_time_s = 0.0
+        self.iterations = 0
+
+    def solve(self, px, q, ax, lv, uv, warm) -> bool:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class DaqpBackend(QPBackend):
+    """Dense dual active-set solver DAQP, workspace set up once, hot start from the last working set."""
+
+    name = "daqp"
+
+    def __init__(self, pattern: tuple, n: int, m: int, params) -> None:
+        super().__init__(pattern, n, m, params)
+        import daqp
+        self._daqp = daqp
+        self.h = np.zeros((n, n))
+        self.ag = np.zeros((m - n, n))
+        self.f = np.zeros(n)
+        self.bu = np.zeros(m)
+        self.bl = np.zeros(m)
+        self.sense = np.zeros(m, dtype=np.int32)
+        self._model = None
+        self._cold = True
+
+    def _settings(self) -> dict:
+        # eps_prox 0: H is positive definite (Q > 0, R + S > 0, rho > 0; MPCParams.validate), so no
+        # proximal outer iterations; no time limit (the result must not depend on the machine's speed)
+        return {"primal_tol": DAQP_PRIMAL_TOL, "dual_tol": DAQP_DUAL_TOL, "iter_limit": self.params.max_iter,
+                "time_limit": 0.0, "eps_prox": 0.0}
+
+    def solve(self, px, q, ax, lv, uv, warm) -> bool:
+        t0 = time.perf_counter()
+        scatter_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, ax, lv, uv,
+                      self.h, self.ag, self.bu, self.bl)
+        self.f[:] = q
+        if self._model is None:
+            mdl = self._daqp.Model()
+            mdl.settings = self._settings()
+            flag, _ = mdl.setup(self.h, self.f, self.ag, self.bu, self.bl, self.sense)
+            if flag < 0:
+                self.status, self.iterations = f"setup_failed({flag})", 0
+                self.run_time_s = self.solve_time_s = time.perf_counter() - t0
+                return False
+            self._model = mdl
+        elif self._cold:
+            self.sense[:] = 0
+            self._model.update(H=self.h, f=self.f, A=self.ag, bupper=self.bu, blower=self.bl,
+                               sense=self.sense)
+        else:
+            self._model.update(H=self.h, f=self.f, A=self.ag, bupper=self.bu, blower=self.bl)
+        x, _fval, flag, info = self._model.solve()
+        self.run_time_s = time.perf_counter() - t0
+        self.solve_time_s = float(info["solve_time"])
+        self.iterations = int(info["iterations"])
+        ok = flag == 1 and K.all_finite(x, self.n)
+        self.status = "solved" if ok else f"daqp_exitflag({flag})" if flag != 1 else "non_finite"
+        self._cold = not ok
+        if ok:
+            self.x[:] = x
+        return ok
+
+
+class OsqpBackend(QPBackend):
+    """OSQP, set up once with the fixed sparsity; numeric values updated, warm start from the plan."""
+
+    name = "osqp"
+
+    def __init__(self, pattern: tuple, n: int, m: int, params) -> None:
+        super().__init__(pattern, n, m, params)
+        self._solver = None
+        self._raw = None
+
+    def _setup(self, px, q, ax, lv, uv) -> None:
+        import osqp
+        n, m = self.n, self.m
+        pm = sp.csc_matrix((px.copy(), self.p_rows, self.p_ptr), shape=(n, n))
+        am = sp.csc_matrix((ax.copy(), self.a_rows, self.a_ptr), shape=(m, n))
+        s = osqp.OSQP()
+        s.setup(pm, q.copy(), am, lv.copy(), uv.copy(), verbose=False,
+                eps_abs=self.params.eps_abs, eps_rel=self.params.eps_rel, max_iter=self.params.max_iter,
+                polishing=False, warm_starting=True, adaptive_rho=True, adaptive_rho_interval=25,
+                check_termination=5, scaling=10)
+        self._solver = s
+        # The osqp 1.x Python wrapper spends ~15 us per period in update()/solve() on argument
+        # checks, derivative caches and an info namespace; the extension object underneath takes
+        # the same arrays directly. Use it when present (same solver, same numbers).
+        raw = getattr(s, "_solver", None)
+        if all(hasattr(raw, a) for a in ("update_data_vec", "update_data_mat", "warm_start", "solve", "info",
+                                          "solution")):
+            self._raw = raw
+
+    def solve(self, px, q, ax, lv, uv, warm) -> bool:
+        if self._solver is None:
+            self._setup(px, q, ax, lv, uv)
+        elif self._raw is not None:
+            self._raw.update_data_vec(q=q, l=lv, u=uv)
+            self._raw.update_data_mat(P_x=px, P_i=None, A_x=ax, A_i=None)
+        else:
+            self._solver.update(q=q, l=lv, u=uv, Px=px, Ax=ax)
+        if self._raw is not None:
+            raw = self._raw
+            raw.warm_start(warm, None)
+            raw.solve()
+            info = raw.info
+            xs = raw.solution.x
+        else:
+            self._solver.warm_start(x=warm)
+            res = self._solver.solve(raise_error=False)
+            info, xs = res.info, res.x
+        self.status = info.status
+        self.solve_time_s = info.solve_time
+        self.run_time_s = info.run_time
+        self.iterations = info.iter
+        ok = info.status_val == 1 and K.all_finite(xs, self.n)
+        if ok:
+            self.x[:] = xs[: self.n]
+        elif info.status_val == 1:
+            self.status = "non_finite"
+        return ok
+
+
+def make_backend(name: str, pattern: tuple, n: int, m: int, params) -> QPBackend:
+    """The backend called ``name`` (one of :data:`SOLVERS`)."""
+    if name == "daqp":
+        return DaqpBackend(pattern, n, m, params)
+    if name == "osqp":
+        return OsqpBackend(pattern, n, m, params)
+    raise ValueError(f"mpc.solver must be one of {SOLVERS}, got {name!r}")
