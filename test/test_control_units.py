@@ -25,6 +25,7 @@ from drillarm_control.eso import IntegratorESO, ModelESO
 from drillarm_control.ltv_mpc import LTVMPC, MPCParams
 from drillarm_control.model import build_model, equilibrium_pressures
 from drillarm_control.pid import PIDController, PIDParams
+from drillarm_control.qp_backends import OsqpBackend
 from drillarm_plant.params import PlantParams
 
 TS = 1e-3
@@ -182,7 +183,7 @@ def test_mpc_large_step_saturates_but_never_exceeds_limits():
 
 
 def test_mpc_failed_solve_falls_back_and_is_counted():
-    p = MPCParams(max_iter=1)          # OSQP cannot converge in one iteration
+    p = MPCParams(max_iter=1, solver="osqp")          # OSQP cannot converge in one iteration
     mpc, us, _ = _mpc_loop(p, 20, 0.6)
     assert mpc.fallbacks == 20
     assert np.all(np.isfinite(us))
@@ -191,17 +192,22 @@ def test_mpc_failed_solve_falls_back_and_is_counted():
 
 def test_mpc_osqp_extension_shortcut_solves_the_same_qp():
     """The direct calls into the osqp extension (speed) give the wrapper's numbers bit for bit."""
-    p = MPCParams(u_max=0.019, du_max=0.005)
+    p = MPCParams(u_max=0.019, du_max=0.005, solver="osqp")
     fast, _, ys_fast = _mpc_loop(p, 300, 0.52)
-    assert fast._raw is not None
+    assert fast.backend._raw is not None
 
-    class Wrapped(LTVMPC):
-        def _setup(self):
-            super()._setup()
+    class WrapperOnly(OsqpBackend):
+        def _setup(self, *args):
+            super()._setup(*args)
             self._raw = None
 
+    class Wrapped(LTVMPC):
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
+            self.backend = WrapperOnly(self._pat, self.n_var, self.n_con, self.params)
+
     slow, _, ys_slow = _mpc_loop(p, 300, 0.52, cls=Wrapped)
-    assert slow._raw is None
+    assert slow.backend._raw is None
     assert np.array_equal(ys_fast, ys_slow)
 
 
