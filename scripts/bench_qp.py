@@ -15,9 +15,9 @@
    constraints, warm start from the previous result, eps 1e-7) and PIQP (dense, eps 1e-7).
    Time = CPU time of this thread in the call that updates and solves
    (``time.thread_time``: a shared machine's preemptions are left out), us.
-3. Reference: OSQP at eps 1e-10 with solution polishing, a fresh set-up per QP (polishing solves
-   the KKT system of the detected active set: exact to rounding when it succeeds; QPs whose
-   polish fails are left out of the error column and counted).
+3. Reference: the exact solution of the active set read off DAQP's answer, computed with numpy
+   and certified by every KKT condition (:func:`reference`); a QP whose candidate set fails the
+   check gets no reference (counted) instead of a copied answer.
 
 Prints a markdown table: per capture set and solver, QPs, median / p99 time, failures (not
 certified solved, or non-finite), max |du_0 - du_0 ref| in mA over the QPs that the solver solved.
@@ -98,14 +98,17 @@ class Dense:
         return self
 
 
-def reference(mpc: LTVMPC, qp) -> float | None:
-    """du_0 (mA) of a tight reference solution; None when it cannot be certified.
+def reference(mpc: LTVMPC, qp, x_guess: np.ndarray) -> float | None:
+    """du_0 (mA) of a certified exact solution; None when the KKT conditions do not hold.
 
-    OSQP at eps 1e-10 finds the active set (rows with a multiplier and a touching bound); the
-    solution is then the exact solve of that set's KKT system (numpy), accepted only when it is
-    primal feasible to 1e-9 of each bound's scale and the multipliers have the right signs.
+    The active set is read off ``x_guess`` (rows within 1e-9 of a bound); the solution of that
+    set's equality-constrained QP is computed with numpy (null-space method: x = x_p + Z y), and
+    accepted only if it satisfies every KKT condition: primal feasible to 1e-9 of each bound's
+    scale, multipliers (least squares from P x + q + A_act' lam = 0) of the right sign, and a
+    stationarity residual below 1e-9 of |q|. So the reference does not trust the solver that
+    gave the guess: a wrong guess is rejected, not copied.
     """
-    import osqp
+    import scipy.linalg
     import scipy.sparse as sp
     px, q, ax, lv, uv = qp
     p_rows, p_ptr, a_rows, a_ptr = mpc._pat
@@ -113,31 +116,30 @@ def reference(mpc: LTVMPC, qp) -> float | None:
     pu = sp.csc_matrix((px, p_rows, p_ptr), shape=(n, n)).toarray()
     pm = pu + np.triu(pu, 1).T
     am = sp.csc_matrix((ax, a_rows, a_ptr), shape=(m, n)).toarray()
-    s = osqp.OSQP()
-    s.setup(sp.csc_matrix(np.triu(pm)), q, sp.csc_matrix(am), lv, uv, verbose=False, eps_abs=1e-10,
-            eps_rel=1e-10, max_iter=200000, polishing=False, adaptive_rho_interval=25, scaling=10)
-    r = s.solve(raise_error=False)
-    if r.info.status_val not in (1, 2):
-        return None
-    ax_ = am @ r.x
-    scale = 1.0 + np.abs(ax_)
-    up = (r.y > 0) & (uv - ax_ <= 1e-6 * scale)
-    lo = (r.y < 0) & (ax_ - lv <= 1e-6 * scale)
+    v = am @ x_guess
+    span = 1e-9 * (1.0 + np.abs(v))
+    up, lo = uv - v <= span, v - lv <= span
     act = np.flatnonzero(up | lo)
-    b = np.where(up[act], uv[act], lv[act])
-    k = act.size
-    kkt = np.zeros((n + k, n + k))
-    kkt[:n, :n] = pm
-    kkt[:n, n:] = am[act].T
-    kkt[n:, :n] = am[act]
-    sol = np.linalg.solve(kkt, np.concatenate([-q, b]))
-    x, lam = sol[:n], sol[n:]
-    v = am @ x
-    tol = 1e-9 * (1.0 + np.abs(v))
-    if np.any(v > uv + tol) or np.any(v < lv - tol):
+    if act.size:
+        a_act = am[act]
+        b = np.where(up[act], uv[act], lv[act])
+        x_p = np.linalg.lstsq(a_act, b, rcond=None)[0]
+        z = scipy.linalg.null_space(a_act)
+        x = x_p + (z @ np.linalg.solve(z.T @ pm @ z, -z.T @ (pm @ x_p + q)) if z.shape[1] else 0.0)
+        lam = np.linalg.lstsq(a_act.T, -(pm @ x + q), rcond=None)[0]
+        resid = pm @ x + q + a_act.T @ lam
+    else:
+        x = np.linalg.solve(pm, -q)
+        lam = np.zeros(0)
+        resid = pm @ x + q
+    w = am @ x
+    tol = 1e-9 * (1.0 + np.abs(w))
+    if np.any(w > uv + tol) or np.any(w < lv - tol):
         return None
-    lam_tol = 1e-9 * (1.0 + (np.abs(lam).max() if k else 0.0))
-    if np.any(lam[up[act]] < -lam_tol) or np.any(lam[lo[act]] > lam_tol):
+    lam_tol = 1e-9 * (1.0 + (np.abs(lam).max() if lam.size else 0.0))
+    if act.size and (np.any(lam[up[act] & ~lo[act]] < -lam_tol) or np.any(lam[lo[act] & ~up[act]] > lam_tol)):
+        return None
+    if np.abs(resid).max() > 1e-9 * (1.0 + np.abs(q).max()):
         return None
     return float(x[0])
 
@@ -223,7 +225,7 @@ def run_solvers(mpc: LTVMPC, windows: list[list[np.ndarray]]) -> dict[str, dict]
             st = pq.solve()
             ok = st == piqp.PIQP_SOLVED and np.all(np.isfinite(pq.result.x))
             rec("piqp dense", time.thread_time() - t0, ok, pq.result.x[0])
-            ref = reference(mpc, (px, q, ax, lv, uv))
+            ref = reference(mpc, (px, q, ax, lv, uv), dq.x)
             rec("reference", 0.0, ref is not None, ref if ref is not None else np.nan)
             first = False
     return res
