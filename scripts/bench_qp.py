@@ -10,7 +10,7 @@
    periods (contiguous windows, so warm/hot starts see the sequence they would see in service).
 2. Solve side by side, per captured window in order: OSQP (the production backend, today's
    settings: set up once, values updated, warm start from the shifted previous solution), DAQP
-   (the production backend: workspace set up once, hot start from the previous working set),
+   (the production backend: workspace set up once, updated every period, cold start),
    DAQP through ``daqp.solve`` (a fresh set-up each call), proxsuite (dense backend, box
    constraints, warm start from the previous result, eps 1e-7) and PIQP (dense, eps 1e-7).
    Time = CPU time of this thread in the call that updates and solves
@@ -186,7 +186,7 @@ def run_solvers(mpc: LTVMPC, windows: list[list[np.ndarray]]) -> dict[str, dict]
             # DAQP, production backend (scatter into dense form included in the time)
             t0 = time.thread_time()
             ok = dq.solve(px, q, ax, lv, uv, warm)
-            rec("daqp (Model, hot start)", time.thread_time() - t0, ok, dq.x[0])
+            rec("daqp (Model, backend)", time.thread_time() - t0, ok, dq.x[0])
             d = dense.fill(px, ax, lv, uv)
             # DAQP, fresh set-up every call (the measurement)
             t0 = time.thread_time()

@@ -11,9 +11,11 @@ Np y upper, Np y lower, s >= 0. Each backend takes the numbers as the solver wan
 * **daqp**: the first Nc rows and the last row are plain bounds of the variables, so
   they become DAQP's *simple bounds* (no row of A, no multiplication in the dual); the other
   Nc + 2 Np rows are the dense general constraints. H is dense (Nc + 1)^2. The workspace is set
-  up once (``daqp.Model``); every period only H, f, A and the bounds are updated, and the solve
-  hot-starts from the previous working set (DAQP keeps it when ``update`` gets no ``sense``).
-  After a failed solve the working set is cleared (cold start). DAQP's own soft constraints are
+  up once (``daqp.Model``); every period H, f, A and the bounds are updated in it. Every solve
+  starts from the empty working set (``sense`` all 0): the hot start from the previous working
+  set (``update`` without ``sense``) made the lockstep graph differ from the offline simulator
+  (not bit for bit, not even repeatable between graph runs) while a cold start reproduced it; on
+  these QPs most solves take one or two iterations from cold anyway. DAQP's own soft constraints are
   not used: they give every softened row its own slack, while SPEC 4.2 has one slack shared by
   all output limits, so the two QPs differ whenever an output limit is violated.
 * **osqp** (default): the sparse CSC data (fixed pattern, set up once, values updated every period),
@@ -98,7 +100,7 @@ class QPBackend:
 
 
 class DaqpBackend(QPBackend):
-    """Dense dual active-set solver DAQP, workspace set up once, hot start from the last working set."""
+    """Dense dual active-set solver DAQP, workspace set up once, cold start every period."""
 
     name = "daqp"
 
@@ -113,7 +115,6 @@ class DaqpBackend(QPBackend):
         self.bl = np.zeros(m)
         self.sense = np.zeros(m, dtype=np.int32)
         self._model = None
-        self._cold = True
 
     def _settings(self) -> dict:
         # eps_prox 0: H is positive definite (Q > 0, R + S > 0, rho > 0; MPCParams.validate), so no
@@ -135,19 +136,16 @@ class DaqpBackend(QPBackend):
                 self.run_time_s = self.solve_time_s = time.perf_counter() - t0
                 return False
             self._model = mdl
-        elif self._cold:
-            self.sense[:] = 0
+        else:
+            self.sense[:] = 0       # cold start (see the module docstring: hot start broke lockstep)
             self._model.update(H=self.h, f=self.f, A=self.ag, bupper=self.bu, blower=self.bl,
                                sense=self.sense)
-        else:
-            self._model.update(H=self.h, f=self.f, A=self.ag, bupper=self.bu, blower=self.bl)
         x, _fval, flag, info = self._model.solve()
         self.run_time_s = time.perf_counter() - t0
         self.solve_time_s = float(info["solve_time"])
         self.iterations = int(info["iterations"])
         ok = flag == 1 and K.all_finite(x, self.n)
         self.status = "solved" if ok else f"daqp_exitflag({flag})" if flag != 1 else "non_finite"
-        self._cold = not ok
         if ok:
             self.x[:] = x
         return ok
