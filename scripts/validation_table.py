@@ -28,7 +28,8 @@ SCENARIOS = (("paper_slew", "slew", "rad"), ("paper_pitch", "pitch", "m"))
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=None,
-                    help="folder for validation.md / validation.json (default: print only)")
+                    help="folder for validation.md / validation.json (validation_<solver>.* with --solver; "
+                         "default: print only)")
     ap.add_argument("--solver", default=None, help="QP backend of the eso_mpc configurations (daqp, osqp)")
     ap.add_argument("--only", nargs="+", default=None, help="only these configurations")
     args = ap.parse_args(argv)
@@ -56,8 +57,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "validation.md").write_text(text)
-        (out / "validation.json").write_text(json.dumps(rows, indent=1) + "\n")
+        stem = f"validation_{args.solver}" if args.solver else "validation"
+        (out / f"{stem}.md").write_text(text)
+        (out / f"{stem}.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0
 
 
