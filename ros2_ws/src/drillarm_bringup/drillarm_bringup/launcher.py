@@ -71,6 +71,7 @@ class RunSpec:
     params_files: list[Path] = field(default_factory=list)
     plant_params: dict[str, object] = field(default_factory=dict)
     controller_params: dict[str, object] = field(default_factory=dict)
+    recorder_params: dict[str, object] = field(default_factory=dict)
     progress: bool = True
     layout: str | None = None
     """Process layout (``LAYOUTS``); None: ``default_layout(mode)``."""
@@ -118,7 +119,7 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
         "recorder_node", "drillarm_bringup", "recorder_node",
         params={"out_dir": str(spec.out_dir), "name": spec.bag_name,
                 "axes": list(scenario.axes), "scenario": spec.scenario,
-                "controller": spec.controller, "mode": spec.mode},
+                "controller": spec.controller, "mode": spec.mode, **spec.recorder_params},
         log_path=logs / "recorder_node.log")
     return {"recorder": recorder, "controller": controller, "plant": plant}
 
