@@ -48,6 +48,7 @@ from .adrc import ADRCController, ADRCParams
 from .base import check_axis
 from .deadzone import MODES as DZ_MODES
 from .deadzone import DeadZoneCompensator
+from .delay import DelayParams
 from .eso import ModelESO
 from .eso_mpc import EsoMpcController
 from .friction_ff import MODES as FRICTION_MODES
@@ -134,7 +135,7 @@ class MonitorParams:
 
 _SECTIONS: dict[str, dict[str, type]] = {
     "eso_mpc": {"mpc": MPCParams, "eso": ESOParams, "friction": FrictionParamsFF, "deadzone": DeadZoneParams,
-                "standstill": StandstillParams},
+                "standstill": StandstillParams, "delay": DelayParams},
     "pid": {"pid": PIDParams, "deadzone": DeadZoneParams, "monitor": MonitorParams},
     "adrc": {"adrc": ADRCParams, "deadzone": DeadZoneParams, "monitor": MonitorParams},
 }
@@ -412,7 +413,8 @@ def make_controller(axis: str, config: str | Path | ControllerConfig, plant_para
         eso = ModelESO(model, ep.w0, period_s, grid_step=ep.grid_step)
         ff = FrictionFeedforward(model, fr.mode, fr.clip_fraction)
         mpc = LTVMPC(model, mp, period_s, friction_at_state=ff.at_state)
-        return EsoMpcController(model, eso, mpc, ff, dz, ac.get("standstill"), period_s)
+        return EsoMpcController(model, eso, mpc, ff, dz, ac.get("standstill"), period_s,
+                                delay=ac.get("delay"))
     mon = ac.get("monitor")
     max_error = mon.max_error or 0.5 * (model.y_max - model.y_min)
     if cfg.kind == "pid":

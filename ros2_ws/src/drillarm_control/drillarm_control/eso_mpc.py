@@ -16,6 +16,13 @@ One period (``step``), with the measurement of t_k and the reference preview:
    |i - i(k-1)| <= du_max (so the *commanded* current respects the SPEC 4.2 rate too);
 6. ESO time update with the effective current the valve really gives for i.
 
+Delay (SPEC 4.6, :mod:`delay`): with ``delay.measurement_periods`` d and ``command_periods`` c
+(compensation on, d + c > 0) the ESO runs d periods in the past and step 1 returns its
+estimate predicted forward to t_(k+c) with the controller's own buffered drives (Smith
+predictor in state space); the MPC and the known terms use that prediction, and the force
+hold adds the force change the buffered commands make over the delay to the measured force.
+With d + c = 0 (the default) nothing of this runs and the step is today's, bit for bit.
+
 The step is a deterministic function of its inputs (wall-clock time only lands in the
 diagnostics), so the ROS lockstep graph reproduces :func:`simulate.simulate` bit for bit.
 """
@@ -29,6 +36,7 @@ import numpy as np
 from . import kernels as K
 from .base import check_reference_status, finite_measurement
 from .deadzone import DeadZoneCompensator
+from .delay import DelayCompensatedESO, DelayParams, DriveHistory
 from .eso import ModelESO
 from .friction_ff import FrictionFeedforward
 from .ltv_mpc import LTVMPC
@@ -46,7 +54,13 @@ class EsoMpcController:
 
     def __init__(self, model: AxisModel, eso: ModelESO, mpc: LTVMPC, friction: FrictionFeedforward,
                  deadzone: DeadZoneCompensator, standstill: StandstillParams, ts: float,
-                 max_dropouts: int = 50):
+                 max_dropouts: int = 50, delay: DelayParams | None = None):
+        self.delay = (delay or DelayParams()).validate()
+        self._n_delay = self.delay.periods
+        if self._n_delay > 0:
+            eso = DelayCompensatedESO(eso, self.delay.measurement_periods, self.delay.command_periods)
+        # force-rate drives b u + w_s of the last d + c periods (force-hold predictor, SPEC 4.6)
+        self._force_drives = DriveHistory(self._n_delay)
         self.model, self.eso, self.mpc, self.friction, self.dz = model, eso, mpc, friction, deadzone
         self.ts = float(ts)
         self.preview = mpc.params.Np
@@ -66,6 +80,7 @@ class EsoMpcController:
 
     def reset(self, position: float, p1: float, p2: float) -> None:
         self.eso.reset(float(position))
+        self._force_drives.reset(0.0)
         self.mpc.reset()
         self._p1, self._p2 = float(p1), float(p2)
         if not (math.isfinite(self._p1) and math.isfinite(self._p2)):
@@ -90,12 +105,13 @@ class EsoMpcController:
         if ok:
             y = float(position)
             self._p1, self._p2 = float(p1), float(p2)
-            z = self.eso.correct(y)
+            z = self.eso.correct_at(y, p1, p2) if self._n_delay else self.eso.correct(y)
             self.dropouts_in_row = 0
             status = "ok"
         else:
             y = None
-            z = self.eso.skip_correction()
+            z = (self.eso.skip_correction_at(self._p1, self._p2) if self._n_delay
+                 else self.eso.skip_correction())
             self.dropouts += 1
             self.dropouts_in_row += 1
             status = "rejected_input"
@@ -107,6 +123,8 @@ class EsoMpcController:
             if stuck and self.sp.stuck_reset:
                 z[0], z[1], z[2] = sup.rest_position(), 0.0, 0.0
                 z[3] = K.stuck_disturbance(pv, pm1, pm2)
+                if self._n_delay:
+                    self.eso.assign_rest(z, pm1, pm2)
         if self.dropouts_in_row > self.max_dropouts or not (math.isfinite(z[0]) and math.isfinite(z[1])
                                                              and math.isfinite(z[2]) and math.isfinite(z[3])):
             return self._lost(position, z, status, t0)
@@ -123,6 +141,9 @@ class EsoMpcController:
             # force law (1) of standstill.py: dF_h/dt = M (b u + w_s) -> F* with tau_F
             w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
             rate = sup.force_rate(f_h) - w_s
+            if self._n_delay:
+                # Smith predictor on the force (SPEC 4.6): F_h(k+c) = F_h(k-d) + M Ts sum(b u + w_s)
+                rate -= self.ts * self._force_drives.total() / self.sp.force_tau
             b = K.model_b(pv, y_est, pm1, pm2, rate)
             u_des = rate / b if b > 0.0 else 0.0
             info = _HOLD_INFO
@@ -154,9 +175,17 @@ class EsoMpcController:
         u_eff = self.dz.effective(i)
         b = K.model_b(pv, y_est, pm1, pm2, u_eff)
         w0 = K.model_xi(pv, y_est, pm1, pm2) + w_seq[0]
+        w_fric = 0.0
         if self.friction.at_state:
-            w0 += K.friction_accel_term(pv, float(z[1]), float(z[2]))
-        self.eso.predict(b, u_eff, w0)
+            w_fric = K.friction_accel_term(pv, float(z[1]), float(z[2]))
+            w0 += w_fric
+        if self._n_delay:
+            self.eso.push_command(u_eff, w_seq[0] + w_fric)
+        else:
+            self.eso.predict(b, u_eff, w0)
+        if self._n_delay:
+            w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
+            self._force_drives.push(b * u_eff + w_s)
         self.steps += 1
         self.diagnostics = {
             "status": status, "solve_time_s": time.perf_counter() - t0,
@@ -176,6 +205,7 @@ class EsoMpcController:
         self.i = 0.0
         fallback = self.supervisor.rest_position()
         self.eso.reset(float(position) if finite_measurement(position, 0.0, 0.0) else fallback)
+        self._force_drives.reset(0.0)
         self.mpc.reset()
         self._was_holding = False
         self.diagnostics = {"status": "sensor_lost" if status != "ok" else "estimator_reset",

@@ -1,0 +1,157 @@
+"""Delay in the controller model and the delay-compensating ESO (SPEC 4.6), offline.
+
+Unit level: the delayed ESO is the undelayed one shifted by d periods (same arithmetic), its
+forward prediction recovers the present state of a plant that follows the observer's own
+model, and d = 0 is a pass-through. Closed loop: with delay 0 the compensated controller
+reproduces the default one bit for bit; the acceptance goals of the delay table (README
+"Sensor delay") on paper_slew, paper_pitch and bolt_pattern are in test_delay_acceptance.py.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from drillarm_control.configs import flatten_axis, load_config, make_controller, parse_config
+from drillarm_control.delay import MAX_DELAY_PERIODS, DelayCompensatedESO, DelayParams, DriveHistory
+from drillarm_control.eso import ModelESO
+from drillarm_control.model import build_model
+from drillarm_control.simulate import simulate
+
+TS = 1e-3
+
+
+def _with_delay(name: str, **delay) -> object:
+    from dataclasses import replace
+    cfg = load_config(name)
+    dp = DelayParams(**delay).validate()
+    axes = {a: replace(ac, sections={**ac.sections, "delay": dp}) for a, ac in cfg.axes.items()}
+    return replace(cfg, axes=axes)
+
+
+# --- configuration -------------------------------------------------------------------------------
+def test_delay_section_defaults_to_no_delay_and_round_trips():
+    cfg = load_config("pltv_mpc")
+    for a in cfg.axes:
+        dp = cfg.axis(a).get("delay")
+        assert dp == DelayParams() and dp.periods == 0
+        flat = flatten_axis(cfg, a)
+        assert flat[f"{a}.delay.measurement_periods"] == 0 and flat[f"{a}.delay.compensate"] is True
+
+
+@pytest.mark.parametrize("bad, reason", [
+    ({"measurement_periods": -1}, "measurement_periods"),
+    ({"measurement_periods": 2.5}, "integer"),
+    ({"measurement_periods": True}, "integer"),
+    ({"command_periods": -2}, "command_periods"),
+    ({"measurement_periods": MAX_DELAY_PERIODS, "command_periods": 1}, "<="),
+    ({"compensate": "yes"}, "true/false"),
+    ({"period_ms": 3}, "unknown key"),
+])
+def test_bad_delay_settings_raise_with_the_reason(bad, reason):
+    data = {"kind": "eso_mpc", "slew": {"delay": bad}}
+    with pytest.raises(ValueError, match=reason):
+        parse_config(data, "bad")
+
+
+def test_compensation_switch_and_period_count():
+    assert DelayParams(5, 1).periods == 6
+    assert DelayParams(5, 1, compensate=False).periods == 0
+    ctrl = make_controller("slew", _with_delay("pltv_mpc", measurement_periods=4))
+    assert isinstance(ctrl.eso, DelayCompensatedESO) and ctrl.eso.n == 4
+    off = make_controller("slew", _with_delay("pltv_mpc", measurement_periods=4, compensate=False))
+    assert isinstance(off.eso, ModelESO)
+
+
+def test_drive_history_is_a_ring_of_the_last_n():
+    h = DriveHistory(3)
+    for v in (1.0, 2.0, 3.0, 4.0):
+        h.push(v)
+    assert h.ordered().tolist() == [2.0, 3.0, 4.0] and h.oldest() == 2.0 and h.total() == 9.0
+
+
+# --- the delayed observer --------------------------------------------------------------------------
+@pytest.mark.parametrize("d", [1, 5, 20])
+def test_delayed_eso_is_the_undelayed_one_d_periods_late(d):
+    """Same drives, the delayed ESO gets y_(k-d): its past estimate equals the plain ESO's
+    estimate of t_(k-d) exactly (same operations in the same order)."""
+    model = build_model("slew")
+    plain = ModelESO(model, 100.0, TS)
+    late = DelayCompensatedESO(ModelESO(model, 100.0, TS), d)
+    n = 400
+    rng = np.random.default_rng(1)
+    drives = 50.0 * np.sin(np.arange(n) * 2 * math.pi * TS * 1.5) + rng.normal(0.0, 5.0, n)
+    y = 0.5 + 0.01 * np.sin(np.arange(n) * 2 * math.pi * TS) + rng.normal(0.0, 1e-6, n)
+    plain.reset(y[0])
+    late.reset(y[0])
+    past = []
+    for k in range(n):
+        past.append(plain.correct(y[k]).copy())
+        plain.predict(1.0, drives[k], 0.0)
+        late.correct(y[max(k - d, 0)])
+        if k >= d:
+            assert np.array_equal(late.delayed, past[k - d]), k
+        late.predict(1.0, drives[k], 0.0)
+
+
+@pytest.mark.parametrize("d, c", [(10, 0), (20, 0), (5, 1)])
+def test_prediction_recovers_the_present_state(d, c):
+    """A plant that is the observer's model with a constant disturbance: once the observer has
+    converged (error ~ exp(-w0 t), 1e-13 after 0.3 s at w0 = 100 rad/s), the prediction over
+    d + c periods is the true state at t_(k+c), while the delayed estimate lags by the motion
+    over the delay."""
+    model = build_model("slew")
+    eso = ModelESO(model, 100.0, TS)
+    late = DelayCompensatedESO(eso, d, c)
+    ad, g = eso.discretisation()
+    rng = np.random.default_rng(3)
+    n = 1500
+    drives = 30.0 * np.sin(np.arange(n) * 2 * math.pi * TS * 2.0) + rng.normal(0.0, 3.0, n)
+    z4 = 4.0
+    x = np.zeros((n + c + 1, 4))
+    x[0] = [0.5, 0.0, 0.0, z4]
+    for k in range(n + c):
+        # the command of step j acts from t_(j+c): over [t_k, t_k+1] the drive of step k - c
+        dk = drives[k - c] if k >= c else 0.0
+        x[k + 1] = ad @ x[k] + g * dk
+    late.reset(x[0, 0])
+    worst_pred, worst_late = 0.0, 0.0
+    for k in range(n):
+        zp = late.correct(x[max(k - d, 0), 0])
+        if k * TS > 0.5:
+            worst_pred = max(worst_pred, abs(zp[0] - x[k + c, 0]))
+            worst_late = max(worst_late, abs(late.delayed[0] - x[k + c, 0]))
+        late.predict(1.0, drives[k], 0.0)
+    travel = np.ptp(x[:, 0])
+    assert worst_late > 1e-3 * travel                  # the delay is visible without prediction
+    assert worst_pred < 1e-6 * travel                  # ... and gone with it
+
+
+def test_zero_delay_wrapper_is_a_pass_through():
+    model = build_model("pitch")
+    a = ModelESO(model, 120.0, TS)
+    w = DelayCompensatedESO(ModelESO(model, 120.0, TS), 0)
+    a.reset(0.05)
+    w.reset(0.05)
+    for k in range(300):
+        y = 0.05 + 1e-3 * math.sin(0.02 * k)
+        za, zw = a.correct(y), w.correct(y)
+        assert zw is w.eso.z and np.array_equal(za, zw)
+        a.predict(2.0e3, 1e-3 * math.cos(0.03 * k), 0.1)
+        w.predict(2.0e3, 1e-3 * math.cos(0.03 * k), 0.1)
+
+
+# --- closed loop: delay 0 is today's controller ----------------------------------------------------
+@pytest.mark.parametrize("scenario, duration",
+                         [("step_slew", 1.0), ("step_pitch", 1.0), ("bolt_pattern", 6.0)])
+def test_delay_zero_is_bit_for_bit_the_default(scenario, duration):
+    """Compensation on with d = c = 0 and compensation off: the arrays of the default run exactly
+    (bolt_pattern: noisy sensors, off-nominal plant, both axes, holds with the force law)."""
+    ref = simulate(scenario, "pltv_mpc", duration_s=duration)
+    for cfg in (_with_delay("pltv_mpc", measurement_periods=0),
+                _with_delay("pltv_mpc", measurement_periods=7, compensate=False)):
+        run = simulate(scenario, cfg, duration_s=duration)
+        for a, tr in ref.axes.items():
+            o = run.axes[a]
+            assert np.array_equal(tr.u, o.u) and np.array_equal(tr.y, o.y)
+            assert np.array_equal(tr.z, o.z, equal_nan=True) and np.array_equal(tr.holding, o.holding)
