@@ -1,4 +1,4 @@
-"""Delay in the controller model and the delay-compensating ESO (SPEC 4.6), offline.
+"""Delay in the controller model and the delay-compensating ESO (SPEC 4.5), offline.
 
 Unit level: the delayed ESO is the undelayed one shifted by d periods (same arithmetic), its
 forward prediction recovers the present state of a plant that follows the observer's own

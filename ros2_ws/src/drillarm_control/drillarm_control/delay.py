@@ -1,8 +1,8 @@
-"""Measurement and command delay in the controller model; delay-compensating ESO (SPEC 4.6).
+"""Measurement and command delay in the controller model; delay-compensating ESO (SPEC 4.5).
 
 The sample the controller gets at t_k was taken at t_(k-d) (field bus, d = measurement delay
 in periods), and in realtime the command computed at t_k may act only from t_(k+c) (c = command
-delay, 0 offline). The compensation is the Smith predictor in state space (SPEC 4.6):
+delay, 0 offline). The compensation is the Smith predictor in state space (SPEC 4.5):
 
 1. the ESO runs d periods in the past: its prior for t_(k-d) is corrected with y_(k-d), and its
    time update over [t_(k-d), t_(k-d+1)] uses the drive b u + w of the command that acted then
@@ -10,15 +10,19 @@ delay, 0 offline). The compensation is the Smith predictor in state space (SPEC 
 2. the estimate the MPC starts from is that prior propagated with the model over the n - 1
    remaining buffered drives, i.e. the state at t_(k+c) when the new command starts to act:
 
-       z^(k+c) = Phi_(n-1) ... Phi_1 z-(k-d+1) + sum of the G drive terms          (4.6-2)
+       z^(k+c) = Phi_(n-1) ... Phi_1 z-(k-d+1) + sum of the G drive terms          (4.5-2)
 
-   with Phi = Ad at the stroke of the propagated state (the pitch grid of :class:`ModelESO`).
+   with Phi = Ad at the stroke of the propagated state (the pitch grid of :class:`ModelESO`);
+3. pressure-aware drives (:meth:`DelayCompensatedESO.push_command`, what the controller uses):
+   the buffer keeps each command's effective current and its pressure-free known terms, and
+   b(p) u + xi(p) is re-evaluated every period with the newest pressure sample (4.5-3);
+   :meth:`DelayCompensatedESO.predict` keeps ready drives instead (the :class:`ModelESO` call).
 
 With n = 0 every call goes straight to the wrapped :class:`ModelESO` (no arithmetic of its
 own), so a controller without delay is bit for bit today's.
 
 :class:`DriveHistory` is the same ring buffer for a scalar rate; the standstill force hold uses
-it to predict the hydraulic force over the delay (SPEC 4.6, force law).
+it to predict the hydraulic force over the delay (SPEC 4.5, force law).
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ MAX_DELAY_PERIODS = 200
 
 @dataclass(frozen=True)
 class DelayParams:
-    """Delay in the controller model (SPEC 4.6). Units: control periods."""
+    """Delay in the controller model (SPEC 4.5). Units: control periods."""
 
     measurement_periods: int = 0
     """Delay d of the position and pressure samples: the sample delivered at t_k was taken at
@@ -152,7 +156,7 @@ class DelayCompensatedESO:
     def correct_at(self, y: float, p1: float, p2: float) -> np.ndarray:
         """As :meth:`correct`, with the chamber pressures of the same sample (Pa): in the
         pressure-aware mode (:meth:`push_command`) every buffered drive is re-evaluated with them
-        (4.6-3), the freshest pressure information there is."""
+        (4.5-3), the freshest pressure information there is."""
         if self.n == 0:
             return self.eso.correct(y)
         self.eso.correct(y)
@@ -192,7 +196,7 @@ class DelayCompensatedESO:
         """Pressure-aware time update: the command of t_k (effective current u_eff, A) and the
         known terms that do not depend on the pressures (friction feedforward, x3' units); the
         drive b(p) u + xi(p) + w_other is formed when used, with the pressures of the newest
-        sample (4.6-3)."""
+        sample (4.5-3)."""
         self._fresh = True
         self._u.push(u_eff)
         self._w.push(w_other)
@@ -206,7 +210,7 @@ class DelayCompensatedESO:
         self.drives.push(b * u_eff + w)
 
     def assign_rest(self, z_rest: np.ndarray, p1: float = 0.0, p2: float = 0.0) -> None:
-        """A stuck axis (SPEC 4.2a, 4.6): it stood at rest at t_(k-d), the sample just seen, with
+        """A stuck axis (SPEC 4.2a, 4.5): it stood at rest at t_(k-d), the sample just seen, with
         ``z_rest`` = [y, 0, 0, z4]. The past ESO takes that state; the prediction to t_(k+c) is
         redone from it with the buffered commands, which may have broken the axis loose since
         (pressures in Pa, for the pressure-aware drives). With n = 0: the ESO's estimate := z_rest."""

@@ -16,7 +16,7 @@ One period (``step``), with the measurement of t_k and the reference preview:
    |i - i(k-1)| <= du_max (so the *commanded* current respects the SPEC 4.2 rate too);
 6. ESO time update with the effective current the valve really gives for i.
 
-Delay (SPEC 4.6, :mod:`delay`): with ``delay.measurement_periods`` d and ``command_periods`` c
+Delay (SPEC 4.5, :mod:`delay`): with ``delay.measurement_periods`` d and ``command_periods`` c
 (compensation on, d + c > 0) the ESO runs d periods in the past and step 1 returns its
 estimate predicted forward to t_(k+c) with the controller's own buffered drives (Smith
 predictor in state space); the MPC and the known terms use that prediction, and the force
@@ -59,7 +59,7 @@ class EsoMpcController:
         self._n_delay = self.delay.periods
         if self._n_delay > 0:
             eso = DelayCompensatedESO(eso, self.delay.measurement_periods, self.delay.command_periods)
-        # force-rate drives b u + w_s of the last d + c periods (force-hold predictor, SPEC 4.6)
+        # force-rate drives b u + w_s of the last d + c periods (force-hold predictor, SPEC 4.5)
         self._force_drives = DriveHistory(self._n_delay)
         self.model, self.eso, self.mpc, self.friction, self.dz = model, eso, mpc, friction, deadzone
         self.ts = float(ts)
@@ -142,7 +142,7 @@ class EsoMpcController:
             w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
             rate = sup.force_rate(f_h) - w_s
             if self._n_delay:
-                # Smith predictor on the force (SPEC 4.6): F_h(k+c) = F_h(k-d) + M Ts sum(b u + w_s)
+                # Smith predictor on the force (SPEC 4.5): F_h(k+c) = F_h(k-d) + M Ts sum(b u + w_s)
                 rate -= self.ts * self._force_drives.total() / self.sp.force_tau
             b = K.model_b(pv, y_est, pm1, pm2, rate)
             u_des = rate / b if b > 0.0 else 0.0
