@@ -13,6 +13,11 @@
 # Standstill (SPEC 4.2a, standstill.py): inside a 25 um / 25 urad window around a still reference
 # the axis is held by hydraulic-force control (no position hunting); slips re-centre the force
 # target with the friction model's breakaway force F_s, small offsets are nudged away.
+# Delay (SPEC 4.5, delay.py): compensation on; measurement_periods is the sensor + field-bus delay
+# of the installation in control periods (0 here: the shipped scenarios have no sensor delay, so
+# every result is unchanged, bit for bit). Set it to the bus delay on a real arm, e.g.
+# slew.delay.measurement_periods:=5; command_periods: 1 where the transport holds a command a
+# period before the valve sees it (not offline). compensate: false = the delay-unaware controller.
 # ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
 /**:
   ros__parameters:
@@ -25,9 +30,11 @@
       friction: {mode: reference, eps: 2.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true}
     pitch:
       mpc: {Np: 12, Nc: 5, Q: 6.3e+12, R: 5.0e+4, S: 1000.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
       friction: {mode: reference, eps: 1.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true}
