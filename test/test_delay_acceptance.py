@@ -34,10 +34,10 @@ GOAL = {"slew": 5e-5, "pitch": 2e-5}
 """The paper's accuracy (issue goal at 10 ms): MEAE, rad / m."""
 SETTLE_S = 1.0
 RUNS = [  # (scenario, plant delay, model delay), periods of 1 ms
-    ("paper_slew", 10, 10), ("paper_pitch", 10, 10),
+    ("paper_slew", 10, 10), ("paper_pitch", 10, 10), ("bolt_pattern", 0, 0), ("bolt_pattern", 5, 5),
     ("paper_slew", 20, 20), ("paper_pitch", 20, 20),
     ("paper_slew", 10, 5), ("paper_slew", 10, 15), ("paper_pitch", 10, 5), ("paper_pitch", 10, 15),
-    ("bolt_pattern", 0, 0), ("bolt_pattern", 5, 5), ("bolt_pattern", 20, 20),
+    ("bolt_pattern", 20, 20),
 ]
 
 
@@ -83,9 +83,16 @@ def _run(case: tuple[str, int, int]) -> dict:
 
 @pytest.fixture(scope="module")
 def runs() -> dict:
+    out = {}
     with ProcessPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(_run, RUNS))
-    return dict(zip(RUNS, results, strict=True))
+        for case, fig in zip(RUNS, pool.map(_run, RUNS), strict=True):
+            out[case] = fig
+            # the figures of the README table (pytest -s shows them)
+            print(f"\n{case[0]} plant {case[1]} ms, model {case[2]} ms: " + "; ".join(
+                f"{a} {f['status']} MEAE {f['MEAE']:.2e} hold p-p "
+                f"{max(f['hold_pp']) if f['hold_pp'] else float('nan'):.1e} dwell worst "
+                f"{max(f['dwell']) if f['dwell'] else float('nan'):.1e}" for a, f in fig.items()), flush=True)
+    return out
 
 
 def _settle_tolerance(axis: str) -> float:
