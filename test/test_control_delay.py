@@ -155,3 +155,41 @@ def test_delay_zero_is_bit_for_bit_the_default(scenario, duration):
             o = run.axes[a]
             assert np.array_equal(tr.u, o.u) and np.array_equal(tr.y, o.y)
             assert np.array_equal(tr.z, o.z, equal_nan=True) and np.array_equal(tr.holding, o.holding)
+
+
+def test_pressure_aware_drives_equal_the_ready_drives_at_constant_pressure():
+    """push_command forms b(p) u + xi(p) + w when used (4.5-3); with the pressures constant it is
+    the ready-drive path exactly (slew: b depends on the pressures and the sign of u, not on y)."""
+    from drillarm_control import kernels as K
+    model = build_model("slew")
+    p1, p2 = 8.0e6, 5.0e6
+    a = DelayCompensatedESO(ModelESO(model, 100.0, TS), 6)
+    b = DelayCompensatedESO(ModelESO(model, 100.0, TS), 6)
+    a.reset(0.4)
+    b.reset(0.4)
+    pv = model.pv
+    for k in range(200):
+        u = 2e-3 * math.sin(0.05 * k)
+        y = 0.4 + 1e-3 * math.sin(0.01 * k)
+        assert np.array_equal(a.correct_at(y, p1, p2), b.correct(y)), k
+        a.push_command(u, 0.3)
+        b.predict(K.model_b(pv, y, p1, p2, u), u, K.model_xi(pv, y, p1, p2) + 0.3)
+
+
+def test_stuck_reset_restarts_the_prediction_from_rest_with_the_buffered_commands():
+    """assign_rest: the past ESO takes the rest state; the prediction is redone from it with the
+    commands of the window, so a zero window stays exactly at rest and a driven one moves."""
+    model = build_model("slew")
+    late = DelayCompensatedESO(ModelESO(model, 100.0, TS), 5)
+    late.reset(0.3)
+    for _ in range(5):
+        late.correct(0.3)
+        late.predict(1.0, 0.0, 0.0)
+    late.correct(0.3)
+    late.assign_rest(np.array([0.31, 0.0, 0.0, 0.0]))
+    assert np.array_equal(late.z, [0.31, 0.0, 0.0, 0.0]) and late.delayed[0] == 0.31
+    for _ in range(5):
+        late.predict(1.0, 50.0, 0.0)
+        late.correct(0.31)
+    late.assign_rest(np.array([0.31, 0.0, 0.0, 0.0]))
+    assert late.z[0] > 0.31 and late.z[1] > 0.0          # the window's commands push it forward
