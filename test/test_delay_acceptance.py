@@ -32,7 +32,7 @@ from drillarm_control.delay import DelayParams
 from drillarm_control.simulate import hold_windows, simulate
 from drillarm_plant.scenarios import load_scenario
 
-pytestmark = pytest.mark.timeout(3600)
+pytestmark = [pytest.mark.timeout(3600), pytest.mark.slow]
 
 GOAL = {"slew": 5e-5, "pitch": 2e-5}
 """The paper's accuracy (issue goal at 10 ms): MEAE, rad / m."""
