@@ -29,7 +29,7 @@ from drillarm_msgs_py.types import axis_of
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-pytestmark = pytest.mark.timeout(900)
+pytestmark = [pytest.mark.timeout(900), pytest.mark.graph]
 
 SCENARIO = "bolt_pattern"
 DURATION_S = 1.5
