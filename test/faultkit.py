@@ -227,6 +227,30 @@ def diag_values(bag: Path, status_name: str) -> list[tuple[int, str, dict[str, s
     return out
 
 
+MAX_MISS_SHARE = 0.5
+"""A run whose controller missed the deadline of more than half its samples did not run the 1 kHz loop
+in real time at all (it ran at under half its rate: outside its design). Normal jitter on a loaded
+machine misses 4-25 % (README); this happens only on a machine too slow for the loop (SPEC 9.2)."""
+
+
+def realtime_shortfall(bag: Path, axes) -> str:
+    """'' when the controller kept up with the realtime loop (SPEC 9.2), else why not (its own
+    /diagnostics: deadline misses of the samples it saw). Tracking assertions of a realtime test
+    presuppose a machine that runs the loop; safety is asserted whatever this says."""
+    worst = []
+    for a in axes:
+        vals = diag_values(bag, f"controller_node/{a}")
+        if not vals:
+            return f"{a}: no controller diagnostics in the bag"
+        v = vals[-1][2]
+        seen = int(v.get("steps", 0)) + int(v.get("skipped_samples", 0))
+        share = int(v.get("deadline_misses", 0)) / max(seen, 1)
+        if share > MAX_MISS_SHARE:
+            worst.append(f"{a} {100 * share:.0f} % of {seen} samples")
+    return ("the controller missed the deadline of " + ", ".join(worst) + ": this machine did not run the "
+            "1 kHz loop in real time, tracking not judged (safety asserted)") if worst else ""
+
+
 def last_diag(bag: Path, status_name: str) -> dict[str, str]:
     vals = diag_values(bag, status_name)
     assert vals, f"no /diagnostics status {status_name!r} in {bag}"

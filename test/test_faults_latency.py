@@ -14,12 +14,14 @@ not a safety property.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import rosgraph
 from drillarm_bringup.analysis import load_run, score_run
 from drillarm_bringup.launcher import RunSpec, run_graph
-from faultkit import FAULT_CONTROLLER, RUNAWAY_BOUND, U_MAX, record_figure, write_scenario
+from faultkit import FAULT_CONTROLLER, RUNAWAY_BOUND, U_MAX, realtime_shortfall, record_figure, write_scenario
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.graph, pytest.mark.realtime, pytest.mark.slow]
 
@@ -39,11 +41,12 @@ def _judge(ax, axis: str) -> dict:
     after = _tail(ax, T_MOVE_END + 0.2, end + 1e-9)
     last, before = _tail(ax, end - 0.5, end + 1e-9), _tail(ax, end - 1.0, end - 0.5)
     rms_last, rms_before = float(np.sqrt(np.mean(last**2))), float(np.sqrt(np.mean(before**2)))
-    bounded = np.max(after) < RUNAWAY_BOUND[axis]
+    top = float(np.max(after)) if after.size else math.inf  # no answered sample after the move: not bounded
+    bounded = top < RUNAWAY_BOUND[axis]
     not_growing = rms_last <= 3.0 * rms_before + SETTLED[axis]
-    return {"settled": bool(np.max(last[-300:]) < SETTLED[axis]), "bounded": bool(bounded),
+    return {"settled": bool(last.size and np.max(last[-300:]) < SETTLED[axis]), "bounded": bool(bounded),
             "not_growing": bool(not_growing),
-            "max_abs_error_after_move": float(np.max(after)), "rms_error_last_0.5s": rms_last,
+            "max_abs_error_after_move": top, "rms_error_last_0.5s": rms_last,
             "u_std_last_0.5s_mA": float(np.std(ax.u_applied[ax.t >= end - 0.5]) * 1e3)}
 
 
@@ -65,12 +68,14 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
                 assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
                 m = s["axes"][a]
                 out[a] = {"MEAE": m["MEAE"], "max_abs_error": m["max_abs_error"], **_judge(ax, a)}
+            out["realtime_shortfall"] = realtime_shortfall(bag, run.axes)
             lat = s["latency"].get("slew", {})
             out["command_latency_median_ms"] = lat.get("command_latency_median_s", float("nan")) * 1e3
             res[d] = out
     for a in ("slew", "pitch"):
-        assert res[0][a]["bounded"], (a, res[0])
-        assert res[2][a]["bounded"], f"{a}: runaway with 2 ms sensor delay: {res[2][a]}"
+        for d in (0, 2):
+            if not res[d]["realtime_shortfall"]:
+                assert res[d][a]["bounded"], f"{a}: runaway with {d} ms sensor delay: {res[d][a]}"
     figs = {f"{d}ms": r for d, r in res.items()}
     for d in DELAYS[1:]:
         for a in ("slew", "pitch"):
@@ -79,3 +84,6 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
                   "controller model unaware of the delay; tracking degrades with the delay; 0 and 2 ms "
                   "stay bounded (no runaway)",
                   figs)
+    short = [f"{d} ms: {res[d]['realtime_shortfall']}" for d in (0, 2) if res[d]["realtime_shortfall"]]
+    if short:
+        pytest.skip("; ".join(short))

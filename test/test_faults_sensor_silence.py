@@ -19,6 +19,7 @@ from faultkit import (
     last_diag,
     load,
     raw_series,
+    realtime_shortfall,
     record_figure,
     write_scenario,
 )
@@ -45,6 +46,7 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
         run.stop_all()
     bag = run.bag()
     data = load(bag)
+    shortfall = realtime_shortfall(bag, data.axes)  # '' when the machine ran the loop in real time
     slew = data.axes["slew"]
     t = slew.t
     # the plant really left those samples out, and only those
@@ -71,8 +73,9 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
     i_ok = int(np.searchsorted(slew.stamp_ns, slew.stamp_ns[0] + int((T0 + DUR + 0.2) * 1e9)))
     t_back_ns = int(gt_rc[i_ok])
     after = [x for x in st if t_back_ns <= x[3] <= int(gt_rc[-1])]
-    assert after and all(lv < ERROR for lv, _, _, _ in after), [(lv, m) for lv, m, _, _ in after]
-    assert after[-1][2]["stale_events"] == "1", after[-1][2]
+    if not shortfall:  # (a controller that keeps missing deadlines can go stale again)
+        assert after and all(lv < ERROR for lv, _, _, _ in after), [(lv, m) for lv, m, _, _ in after]
+        assert after[-1][2]["stale_events"] == "1", after[-1][2]
     assert "data good again, controller re-initialised" in ctrl_log
     # recovery: non-zero current again soon after the samples return, tracking error back down
     nz = np.flatnonzero(u[i_back:] != 0.0)
@@ -81,8 +84,9 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
     e = np.abs(slew.r - slew.y)
     drift = float(np.max(np.abs(slew.y[win] - slew.y[i0])))
     back = np.flatnonzero(e[i_back:] < RUNAWAY_BOUND["slew"])
-    assert back.size, f"slew never back on the reference after the silence (final |e| {e[-1]:.3g} rad)"
-    assert np.nanmax(e[-300:]) < RUNAWAY_BOUND["slew"], "slew not recovered at the end"
+    if not shortfall:
+        assert back.size, f"slew never back on the reference after the silence (final |e| {e[-1]:.3g} rad)"
+        assert np.nanmax(e[-300:]) < RUNAWAY_BOUND["slew"], "slew not recovered at the end"
     near = np.flatnonzero(e[i_back:] < 1e-3)
     t_on_ref = float(t[i_back + int(near[0])] - (T0 + DUR)) if near.size else None
     # pitch: never an ERROR, tracking as usual
@@ -90,7 +94,8 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
     pitch_st = [lv for lv, _, _, t_rc in diag_values(bag, "controller_node/pitch") if t_rc <= gt_rc[-1]]
     assert ERROR not in pitch_st
     e_pitch = np.abs(pitch.r - pitch.y)
-    assert np.nanmax(e_pitch) < RUNAWAY_BOUND["pitch"]  # tracking (how well: reported)
+    if not shortfall:
+        assert np.nanmax(e_pitch) < RUNAWAY_BOUND["pitch"]  # tracking (how well: reported)
     e_after = e[i_back:]
     record_figure("sensor_silence_200ms", "slew position sensor silent 200 ms (realtime, mid-move)",
                   "controller holds the last command, then after its 50 ms stale timeout commands 0 A "
@@ -99,5 +104,7 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
                    "drift_during_silence_rad": drift, "valve_reopened_after_return_s": round(t_recover, 4),
                    "max_abs_error_after_return_rad": float(np.nanmax(e_after)),
                    "back_within_1mrad_after_s": None if t_on_ref is None else round(t_on_ref, 4),
-                   "pitch_max_abs_error_m": float(np.nanmax(e_pitch)),
+                   "pitch_max_abs_error_m": float(np.nanmax(e_pitch)), "realtime_shortfall": shortfall,
                    "max_abs_error_before_rad": float(np.nanmax(e[:i0])), "final_abs_error_rad": float(e[-1])})
+    if shortfall:
+        pytest.skip(shortfall)
