@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from drillarm_control.configs import ControllerConfig, load_config
 from drillarm_control.delay import DelayParams
+from drillarm_control.metrics import dwell_end_errors
 from drillarm_control.simulate import SimResult, hold_windows, simulate
 from drillarm_plant.scenarios import load_scenario
 
@@ -61,23 +62,9 @@ def settle_tolerance(scenario, axis: str) -> float:
 
 
 def dwell_errors(res: SimResult, axis: str, settle_s: float = SETTLE_S) -> list[float]:
-    """max |r - y| over the last ``settle_s`` of every dwell (reference constant >= 2 settle_s
-    after a move), rad or m."""
+    """max |r - y| over the last ``settle_s`` of every dwell, rad or m (metrics.dwell_end_errors)."""
     tr = res.axes[axis]
-    still = np.concatenate([[False], np.diff(tr.r) == 0.0])
-    out, k, n = [], 0, tr.r.size
-    while k < n:
-        if still[k]:
-            j = k
-            while j + 1 < n and still[j + 1]:
-                j += 1
-            if tr.t[j] - tr.t[k] >= 2.0 * settle_s:
-                sel = (tr.t >= tr.t[j] - settle_s) & (tr.t <= tr.t[j])
-                out.append(float(np.max(np.abs(tr.r[sel] - tr.y[sel]))))
-            k = j + 1
-        else:
-            k += 1
-    return out
+    return dwell_end_errors(tr.t, tr.r, tr.y, settle_s)
 
 
 def hold_peak_to_peak(res: SimResult, axis: str) -> list[float]:

@@ -29,6 +29,7 @@ import numpy as np
 import pytest
 from drillarm_control.configs import load_config
 from drillarm_control.delay import DelayParams
+from drillarm_control.metrics import dwell_end_errors
 from drillarm_control.simulate import hold_windows, simulate
 from drillarm_plant.scenarios import load_scenario
 
@@ -54,20 +55,7 @@ def _config(d: int):
 
 def _dwell_errors(tr) -> list[float]:
     """max |r - y| over the last SETTLE_S of every dwell of at least 2 SETTLE_S, rad or m."""
-    still = np.concatenate([[False], np.diff(tr.r) == 0.0])
-    out, k, n = [], 0, tr.r.size
-    while k < n:
-        if still[k]:
-            j = k
-            while j + 1 < n and still[j + 1]:
-                j += 1
-            if tr.t[j] - tr.t[k] >= 2.0 * SETTLE_S:
-                sel = (tr.t >= tr.t[j] - SETTLE_S) & (tr.t <= tr.t[j])
-                out.append(float(np.max(np.abs(tr.r[sel] - tr.y[sel]))))
-            k = j + 1
-        else:
-            k += 1
-    return out
+    return dwell_end_errors(tr.t, tr.r, tr.y, SETTLE_S)
 
 
 def _run(case: tuple[str, int, int]) -> dict:

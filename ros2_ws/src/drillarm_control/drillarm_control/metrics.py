@@ -112,3 +112,22 @@ def compute_metrics(t: object, r: object, y: object, u: object, *, u_max: float 
             raise ValueError(f"du_max must be positive, got {du_max!r}")
         out["du_violations"] = int(np.count_nonzero(np.abs(np.diff(u_a)) > du_max * (1.0 + _LIMIT_RTOL)))
     return out
+
+
+def dwell_end_errors(t: np.ndarray, r: np.ndarray, y: np.ndarray, settle_s: float) -> list[float]:
+    """max |r - y| over the last ``settle_s`` of every dwell (reference constant for at least
+    2 ``settle_s``), rad or m: how far each hold ends off its target (delay table, SPEC 4.5)."""
+    still = np.concatenate([[False], np.diff(r) == 0.0])
+    out, k, n = [], 0, r.size
+    while k < n:
+        if still[k]:
+            j = k
+            while j + 1 < n and still[j + 1]:
+                j += 1
+            if t[j] - t[k] >= 2.0 * settle_s:
+                sel = (t >= t[j] - settle_s) & (t <= t[j])
+                out.append(float(np.max(np.abs(r[sel] - y[sel]))))
+            k = j + 1
+        else:
+            k += 1
+    return out
