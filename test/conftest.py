@@ -8,7 +8,7 @@
   stops it (SIGINT, then SIGKILL) at teardown; its log lands in the test's tmp_path and is
   printed when the test fails.
 
-Markers (``./test.sh -m "not graph"`` runs the pure-core tests alone, in about a minute):
+Markers (``./test.sh -m "not graph"`` runs the pure-core tests alone, without DDS; README "Quick start"):
 
 - ``graph``: starts ROS 2 nodes over real DDS. Added here to every test that uses the graph
   fixtures, so a new graph test cannot miss it; modules that lease a domain themselves mark it.
