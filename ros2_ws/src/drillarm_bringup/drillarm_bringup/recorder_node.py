@@ -417,7 +417,7 @@ def component(cli_args: list[str] | None = None):
     from drillarm_msgs_py.realtime import RealtimeSettings
     from rclpy.parameter import Parameter
 
-    RECORDER_REALTIME = RealtimeSettings(priority=20)
+    RECORDER_REALTIME = RealtimeSettings(priority=50)
 
     state: dict[str, Recorder] = {}
 
@@ -427,8 +427,9 @@ def component(cli_args: list[str] | None = None):
         node.set_parameters([Parameter("use_sim_time", value=False)])
         try:
             params = _declare_params(node)
-            # realtime runs: above every normal task, below the loop (plant and controller use 50), so a
-            # busy machine cannot starve the bag's reader queues (KEEP_LAST: a full queue loses messages)
+            # realtime runs: above every normal task and level with the loop (plant and controller use 50):
+            # a loop that saturates a slow machine would starve a lower-priority recorder, and the bag is
+            # what the run is judged by (KEEP_LAST reader queues: a full queue loses messages)
             node.realtime_settings = declare_realtime(node, params.mode == "realtime", RECORDER_REALTIME)
             state["rec"] = Recorder(node, params)
         except (ValueError, FileExistsError) as exc:
