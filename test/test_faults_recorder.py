@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 from drillarm_bringup import bag as baglib
-from faultkit import Run, load, record_figure, write_scenario
+from faultkit import Run, load, realtime_shortfall, record_figure, write_scenario
 
 pytestmark = [pytest.mark.timeout(600), pytest.mark.realtime]
 
@@ -71,8 +71,11 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
     # --- the restarted recorders: new bags, finalised, with the rest of the run ------------------
     new = sorted(p for p in run.out_dir.iterdir() if p.name != "bag")
     assert len(new) == 2 and len({p.name for p in new}) == 2, new
+    shortfall = realtime_shortfall(new[0], ("slew", "pitch"))
     for b in new:
         assert (b / "metadata.yaml").is_file() and baglib.is_finished(baglib.mcap_files(b)[0])
+        if shortfall:  # a machine that cannot run the loop gives late joiners no reliable history
+            continue
         nd = load(b)
         assert "slew" in nd.axes, f"{b.name}: a restarted recorder holds no slew data ({nd.message_counts})"
         gt = nd.axes["slew"].stamp_ns
@@ -83,4 +86,7 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
                   "plant and controller run on; the killed bag reads back (no summary) as a gap-free "
                   "prefix up to its last complete chunk; restart with the same name refuses (exit 2, bag "
                   "untouched), with the default name starts a new bag",
-                  {**figs, "flush_period_s": FLUSH_S, "messages_read_back": raw})
+                  {**figs, "flush_period_s": FLUSH_S, "messages_read_back": raw,
+                   "realtime_shortfall": shortfall})
+    if shortfall:
+        pytest.skip(f"restarted recorders' content not judged: {shortfall}")

@@ -90,7 +90,12 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         u = np.array([m.effort[0] for m in msgs])
         # the new controller's commands: after the outage (the largest gap in receipt times; a few
         # commands of the killed one may still reach the recorder after the kill)
-        gap = int(np.argmax(np.diff(rc)))
+        # (searched from the kill on: a loaded machine can stall the killed controller for longer before it)
+        i_kill = max(int(np.searchsorted(rc, t_restart)) - 1, 0)
+        if rc[i_kill:].size < 2:  # the new controller's commands never reached the bag
+            assert shortfall, f"{a}: no command recorded after the restart"
+            continue
+        gap = i_kill + int(np.argmax(np.diff(rc[i_kill:])))
         assert rc[gap + 1] > t_restart and (rc[gap + 1] - rc[gap]) > 0.5e9, "no outage in the commands"
         new_cmd = np.zeros(rc.size, dtype=bool)
         new_cmd[gap + 1:] = True
