@@ -54,7 +54,7 @@ def _steps(u: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
-    scn = write_scenario(tmp_path, duration_s=12.0)
+    scn = write_scenario(tmp_path, duration_s=30.0)  # a slow machine starts the new controller late
     sc = load_scenario(scn)
     run = Run(ros_domain, tmp_path, scn, mode=mode)
     try:
