@@ -3,7 +3,7 @@
 
 For each configuration (default: the tuned ``pltv_mpc`` and the paper's ``pltv_mpc_paper``),
 each QP backend (``mpc.solver``: osqp, daqp) and each 40 s paper scenario (paper_slew,
-paper_pitch), one offline closed loop (:func:`drillarm_control.simulate.simulate`: plant +
+paper_pitch), one offline closed loop (:func:`drillarm_sim.simulate.simulate`: plant +
 controller + recording), run side by side in one process, interleaved by backend:
 
 - control step: wall time of ``EsoMpcController.step`` (perf_counter inside the step, as in
@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 from drillarm_control.configs import load_config
-from drillarm_control.simulate import simulate
+from drillarm_sim.simulate import simulate
 
 
 def with_solver(config: str, solver: str):

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """QP solver study of the LTV-MPC (issue: a dense QP solver made for small MPC problems).
 
-1. Capture: the offline closed loop (:func:`drillarm_control.simulate.simulate`) runs the shipped
+1. Capture: the offline closed loop (:func:`drillarm_sim.simulate.simulate`) runs the shipped
    scenarios (paper_slew, paper_pitch, bolt_pattern) with a configuration (default: pltv_mpc and
    pltv_mpc_paper); a ``qp_hook`` on each axis' MPC copies every QP it builds (the OSQP-form
    vectors Px, q, Ax, l, u of :func:`drillarm_control.ltv_mpc.build_qp`). The loop runs with the
@@ -36,7 +36,7 @@ import numpy as np
 from drillarm_control.configs import load_config, make_controller
 from drillarm_control.ltv_mpc import LTVMPC
 from drillarm_control.qp_backends import DaqpBackend, OsqpBackend, scatter_dense
-from drillarm_control.simulate import simulate
+from drillarm_sim.simulate import simulate
 
 SCENARIOS = ("paper_slew", "paper_pitch", "bolt_pattern")
 

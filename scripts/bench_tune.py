@@ -69,8 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=PendingDeprecationWarning)
 
     from drillarm_control.configs import list_configs
-    from drillarm_control.objective import make_objective, mpc_space
-    from drillarm_control.pso import ProcessBackend, PSOOptions, run_pso
+    from drillarm_sim.objective import make_objective, mpc_space
+    from drillarm_sim.pso import ProcessBackend, PSOOptions, run_pso
 
     norm = args.norm_config or ("ltv_mpc" if "ltv_mpc" in list_configs() else args.controller)
     obj, info = make_objective(args.axis, args.controller, norm_config=norm, scenarios=args.scenario)
@@ -118,8 +118,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _replay(path: str, axis: str, at: list[int], workers: int, order: str, json_out: str | None) -> int:
     import numpy as np
-    from drillarm_control.objective import CaseSumObjective, make_objective
-    from drillarm_control.pso import ProcessBackend
+    from drillarm_sim.objective import CaseSumObjective, make_objective
+    from drillarm_sim.pso import ProcessBackend
 
     with open(path) as fh:
         rec = json.load(fh)

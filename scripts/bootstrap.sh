@@ -75,8 +75,27 @@ ensure_build() {
     (cd "$ROOT/ros2_ws" && PATH="$VENV/bin:$PATH" "$VENV/bin/colcon" build --symlink-install \
         --event-handlers console_cohesion- summary- >"$STAMP_DIR/colcon.log" 2>&1) || {
       cat "$STAMP_DIR/colcon.log" >&2; say "ERROR: colcon build failed"; exit 3; }
+    prune_stale_executables
     echo "$want" > "$STAMP_DIR/build.sha"
   fi
+}
+
+prune_stale_executables() {
+  # colcon never deletes an installed executable whose console_scripts entry went away (e.g. one
+  # that moved to another package, issue 11): remove those, so `ros2 run` cannot find them.
+  local lib pkg eps exe
+  for lib in "$ROOT"/ros2_ws/install/*/lib/*/; do
+    pkg="$(basename "$lib")"
+    eps="$ROOT/ros2_ws/build/$pkg/$pkg.egg-info/entry_points.txt"
+    [[ -d "$ROOT/ros2_ws/src/$pkg" ]] || continue
+    for exe in "$lib"*; do
+      [[ -f "$exe" && "$(basename "$exe")" != python* ]] || continue
+      if [[ ! -f "$eps" ]] || ! grep -qE "^$(basename "$exe") *=" "$eps"; then
+        say "removing $exe (no console_scripts entry of $pkg any more)"
+        rm -f "$exe"
+      fi
+    done
+  done
 }
 
 activate() {

@@ -20,11 +20,11 @@ import sys
 from dataclasses import dataclass, replace
 
 import numpy as np
+from drillarm_bringup.metrics import dwell_end_errors
 from drillarm_control.configs import ControllerConfig, load_config
 from drillarm_control.delay import DelayParams
-from drillarm_control.metrics import dwell_end_errors
-from drillarm_control.simulate import SimResult, hold_windows, simulate
 from drillarm_plant.scenarios import load_scenario
+from drillarm_sim.simulate import SimResult, hold_windows, simulate
 
 SCENARIOS = ("paper_slew", "paper_pitch", "bolt_pattern")
 DELAYS_MS = (0, 2, 5, 10, 20)

@@ -18,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from drillarm_control.configs import load_config
-from drillarm_control.tune import VALIDATION_KEYS, validate
+from drillarm_sim.tune import VALIDATION_KEYS, validate
 
 CONFIGS = ("pltv_mpc", "pltv_mpc_paper", "ltv_mpc", "pltv_mpc_nofric", "pid", "pid_tuned", "adrc",
            "adrc_tuned")

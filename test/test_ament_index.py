@@ -1,6 +1,6 @@
 """The install tree is what ``ros2 run`` needs: for every console_scripts entry point of every
 package, ament_index_python resolves ``<prefix>/lib/<pkg>/<exe>`` and it is executable;
-``colcon list`` sees the four packages as ament_python.
+``colcon list`` sees the six packages as ament_python.
 """
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ from ament_index_python.packages import (
 )
 
 SRC = Path(__file__).resolve().parents[1] / "ros2_ws" / "src"
-PACKAGES = ("drillarm_msgs_py", "drillarm_plant", "drillarm_control", "drillarm_bringup")
+PACKAGES = ("drillarm_msgs_py", "drillarm_description", "drillarm_plant", "drillarm_control",
+            "drillarm_bringup", "drillarm_sim")
 
 
 def console_scripts(setup_py: Path) -> list[str]:
@@ -50,11 +51,15 @@ def test_every_package_has_its_setup_and_is_indexed():
         assert pkg in indexed, f"{pkg} not in the ament index (AMENT_PREFIX_PATH): build and source ros2_ws"
         share = Path(get_package_share_directory(pkg))
         assert (share / "package.xml").is_file()
-    # the nodes of SPEC 8 are among the entry points
+    # the nodes of SPEC 8 and the offline tools (issue 11: in drillarm_sim) are among the entry points
     eps = set(_entry_points())
     for pkg, exe in (("drillarm_plant", "plant_node"), ("drillarm_control", "controller_node"),
-                     ("drillarm_bringup", "recorder_node")):
+                     ("drillarm_bringup", "recorder_node"), ("drillarm_sim", "simulate"),
+                     ("drillarm_sim", "tune"), ("drillarm_sim", "reproduce")):
         assert (pkg, exe) in eps
+    # ... and only there
+    for pkg, exe in eps:
+        assert exe not in ("simulate", "tune", "reproduce") or pkg == "drillarm_sim", (pkg, exe)
 
 
 @pytest.mark.parametrize("pkg, exe", _entry_points())
@@ -67,7 +72,7 @@ def test_ros2_run_resolves_every_console_script(pkg, exe):
     assert first.startswith("#!") and "python" in first, first
 
 
-def test_colcon_list_sees_four_ament_python_packages():
+def test_colcon_list_sees_six_ament_python_packages():
     colcon = shutil.which("colcon") or str(Path(sys.executable).with_name("colcon"))
     out = subprocess.run([colcon, "list", "--base-paths", str(SRC)], capture_output=True, text=True,
                          timeout=120, check=True).stdout

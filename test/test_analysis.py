@@ -313,7 +313,7 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
     assert s["latency"]["slew"]["n"] == n  # every command matched to its sensor sample
     # reproduce's loop status of a graph run: the same rules as the offline simulator's; a fired
     # divergence monitor (a string value in /diagnostics) makes the run 'unstable'
-    from drillarm_bringup.reproduce import graph_status
+    from drillarm_sim.reproduce import graph_status
     run = load_run(tmp_path / "e2e")
     assert run.monitor_fired == {"slew": True}
     assert graph_status(run, "slew") == "unstable"

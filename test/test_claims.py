@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 from drillarm_control.configs import load_config
-from drillarm_control.objective import TUNING_CASES, TUNING_SCENARIO, make_objective, with_params
-from drillarm_control.simulate import simulate
+from drillarm_sim.objective import TUNING_CASES, TUNING_SCENARIO, make_objective, with_params
+from drillarm_sim.simulate import simulate
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")]
 

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 from drillarm_control.base import DivergenceMonitor
 from drillarm_control.model import build_model
-from drillarm_control.simulate import (
+from drillarm_control.reference import ReferenceTable
+from drillarm_plant.scenarios import load_scenario
+from drillarm_sim.simulate import (
     DIVERGENCE_MARGIN,
-    ReferenceTable,
     axis_status,
     contract_reference,
     hold_windows,
     main,
     simulate,
 )
-from drillarm_plant.scenarios import load_scenario
 
 pytestmark = pytest.mark.timeout(900)
 

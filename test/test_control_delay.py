@@ -16,7 +16,7 @@ from drillarm_control.configs import flatten_axis, load_config, make_controller,
 from drillarm_control.delay import MAX_DELAY_PERIODS, DelayCompensatedESO, DelayParams, DriveHistory
 from drillarm_control.eso import ModelESO
 from drillarm_control.model import build_model
-from drillarm_control.simulate import simulate
+from drillarm_sim.simulate import simulate
 
 TS = 1e-3
 

@@ -26,7 +26,7 @@ from drillarm_control.ltv_mpc import LTVMPC, MPCParams
 from drillarm_control.model import build_model, equilibrium_pressures
 from drillarm_control.pid import PIDController, PIDParams
 from drillarm_control.qp_backends import OsqpBackend
-from drillarm_plant.params import PlantParams
+from drillarm_description.params import PlantParams
 
 TS = 1e-3
 

@@ -27,11 +27,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from drillarm_bringup.metrics import dwell_end_errors
 from drillarm_control.configs import load_config
 from drillarm_control.delay import DelayParams
-from drillarm_control.metrics import dwell_end_errors
-from drillarm_control.simulate import hold_windows, simulate
 from drillarm_plant.scenarios import load_scenario
+from drillarm_sim.simulate import hold_windows, simulate
 
 pytestmark = [pytest.mark.timeout(3600), pytest.mark.slow]
 

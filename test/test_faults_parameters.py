@@ -15,10 +15,10 @@ import math
 
 import numpy as np
 import pytest
-from drillarm_control.simulate import simulate
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.types import MESSAGE_TYPES
+from drillarm_sim.simulate import simulate
 from faultkit import FAULT_CONTROLLER, Run, load, record_figure, write_scenario
 
 pytestmark = pytest.mark.timeout(600)

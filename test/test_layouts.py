@@ -23,9 +23,9 @@ import rosgraph
 from drillarm_bringup import bag as baglib
 from drillarm_bringup.analysis import axis_metrics, load_run
 from drillarm_bringup.launcher import LAYOUTS, LaunchError, RunSpec, run_graph
-from drillarm_control.simulate import simulate
 from drillarm_msgs_py import topics
 from drillarm_msgs_py.types import axis_of
+from drillarm_sim.simulate import simulate
 from rosbags.rosbag2 import Reader as RosbagsReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 

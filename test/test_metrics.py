@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from drillarm_control.metrics import METRIC_KEYS, compute_metrics, hold_intervals
+from drillarm_bringup.metrics import METRIC_KEYS, compute_metrics, hold_intervals
 
 TS = 1e-3
 

@@ -1,6 +1,6 @@
 """controller_node over real DDS (real node subprocesses, an rclpy node in the test process).
 
-- plant_node + controller_node in lockstep reproduce drillarm_control.simulate bit for bit
+- plant_node + controller_node in lockstep reproduce drillarm_sim.simulate bit for bit
   (per-step valve currents, true and measured positions, metrics);
 - NaN or stale input: 0 A and an ERROR diagnostic at once, then a bumpless restart;
 - invalid parameters are refused with the reason (start: exit 2; run time: set refused);
@@ -14,12 +14,12 @@ import time
 import numpy as np
 import pytest
 import rosgraph
+from drillarm_bringup.metrics import compute_metrics
 from drillarm_control.configs import CONFIG_DIR, load_config
-from drillarm_control.metrics import compute_metrics
-from drillarm_control.simulate import simulate
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.types import MESSAGE_TYPES
+from drillarm_sim.simulate import simulate
 
 pytestmark = pytest.mark.timeout(900)
 

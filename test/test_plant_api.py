@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from drillarm_description.params import FrictionParams, PlantParams
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS
-from drillarm_plant.params import FrictionParams, PlantParams
 from drillarm_plant.plant import Plant
 from drillarm_plant.scenarios import load_scenario
 

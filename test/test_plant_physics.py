@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
+from drillarm_description.params import LinkageParams, PlantParams
 from drillarm_plant.linkage import joint_angle, stroke
-from drillarm_plant.params import LinkageParams, PlantParams
 from drillarm_plant.plant import Plant
 from drillarm_plant.scenarios import AxisScenario, LoadEvent, Scenario, load_scenario
 from scipy.optimize import fsolve

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from drillarm_plant.params import PlantParams
+from drillarm_description.params import PlantParams
 from drillarm_plant.plant import Plant
 from drillarm_plant.scenarios import list_scenarios, load_scenario
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import math
 
 import pytest
+from drillarm_description.params import PlantParams
 from drillarm_plant.friction import holds, sliding_friction
-from drillarm_plant.params import PlantParams
 from drillarm_plant.valve import clamp_current, flows, signed_sqrt, spool_opening
 
 P = PlantParams()

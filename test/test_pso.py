@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 import pytest
-from drillarm_control.ahp import RANDOM_INDEX, ahp_weights, objective_weights
-from drillarm_control.pso import (
+from drillarm_sim.ahp import RANDOM_INDEX, ahp_weights, objective_weights
+from drillarm_sim.pso import (
     DaskBackend,
     Param,
     ParamSpace,
@@ -186,7 +186,7 @@ def test_resume_refuses_a_checkpoint_of_other_settings(tmp_path):
 
 _KILL_SCRIPT = textwrap.dedent("""
     import sys
-    from drillarm_control.pso import Param, ParamSpace, PSOOptions, SlowObjective, run_pso
+    from drillarm_sim.pso import Param, ParamSpace, PSOOptions, SlowObjective, run_pso
     space = ParamSpace([Param("x", -3.0, 3.0), Param("y", -3.0, 3.0), Param("n", 1, 9, "int")])
     run_pso(SlowObjective("sphere", float(sys.argv[2])), space, PSOOptions(swarm_size=6, iterations=15),
             seed=7, checkpoint=sys.argv[1], resume=True, progress=False)

@@ -18,7 +18,7 @@ from drillarm_control.configs import config_from_parameters, flatten_axis, load_
 from drillarm_control.ltv_mpc import _SLACK_SCALE, LTVMPC, MPCParams
 from drillarm_control.model import build_model
 from drillarm_control.qp_backends import SOLVERS, DaqpBackend, OsqpBackend
-from drillarm_control.simulate import simulate
+from drillarm_sim.simulate import simulate
 
 TS = 1e-3
 RNG = np.random.default_rng(7)

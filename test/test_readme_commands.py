@@ -44,9 +44,9 @@ pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph]
 README = Path(__file__).resolve().parents[1] / "README.md"
 APT_SECTION = "On a machine with ROS 2 Jazzy from apt"
 EXCUSED = {
-    "ros2 run drillarm_bringup reproduce": "14 graph runs of 40 s (~10 min); equality with --offline "
+    "ros2 run drillarm_sim reproduce": "14 graph runs of 40 s (~10 min); equality with --offline "
                                            "is tested elsewhere",
-    "ros2 run drillarm_bringup reproduce --retune": "PSO tuning, hours",
+    "ros2 run drillarm_sim reproduce --retune": "PSO tuning, hours",
 }
 
 
@@ -246,7 +246,7 @@ def test_launch_as_written(ros_domain, tmp_path):
 
 
 def test_reproduce_offline_as_written(ros_domain, tmp_path):
-    from drillarm_bringup.reproduce import LABEL
+    from drillarm_sim.reproduce import LABEL
 
     res = run_cmd(command(r" reproduce --offline$"), tmp_path, ros_domain, timeout_s=900)
     assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]

@@ -11,7 +11,6 @@ import json
 import numpy as np
 import pytest
 import yaml
-from drillarm_control.ahp import objective_weights
 from drillarm_control.configs import (
     config_from_parameters,
     flatten_axis,
@@ -19,7 +18,8 @@ from drillarm_control.configs import (
     load_config,
     make_controller,
 )
-from drillarm_control.objective import (
+from drillarm_sim.ahp import objective_weights
+from drillarm_sim.objective import (
     FINAL_ERROR_FLOOR,
     TUNING_CASES,
     TUNING_SCENARIO,
@@ -30,9 +30,9 @@ from drillarm_control.objective import (
     run_axis,
     with_params,
 )
-from drillarm_control.pso import DaskBackend, ProcessBackend, PSOOptions, run_pso
-from drillarm_control.simulate import simulate
-from drillarm_control.tune import main as tune_main
+from drillarm_sim.pso import DaskBackend, ProcessBackend, PSOOptions, run_pso
+from drillarm_sim.simulate import simulate
+from drillarm_sim.tune import main as tune_main
 
 # the controller's OSQP wrapper warns once per setup about a future default; not ours to fix here
 pytestmark = pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")

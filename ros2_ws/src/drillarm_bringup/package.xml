@@ -3,7 +3,7 @@
 <package format="3">
   <name>drillarm_bringup</name>
   <version>0.1.0</version>
-  <description>drillarm launcher, MCAP recorder node, bag replay analysis and the paper reproduction.</description>
+  <description>drillarm launcher, composed layouts, MCAP recorder node, bag repair, bag replay analysis and the SPEC 6 metrics.</description>
   <maintainer email="maintainers@drillarm.org">drillarm maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,6 +11,7 @@
   <exec_depend>drillarm_msgs_py</exec_depend>
   <exec_depend>drillarm_plant</exec_depend>
   <exec_depend>drillarm_control</exec_depend>
+  <exec_depend>drillarm_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

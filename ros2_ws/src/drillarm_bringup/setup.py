@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='drillarm maintainers',
     maintainer_email='maintainers@drillarm.org',
-    description='drillarm launcher, MCAP recorder node, bag replay analysis and the paper reproduction.',
+    description='drillarm launcher, composed layouts, MCAP recorder node, bag repair, bag replay analysis and the SPEC 6 metrics.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
@@ -22,7 +22,6 @@ setup(
             'compose = drillarm_bringup.compose:main',
             'launch = drillarm_bringup.launcher:main',
             'analyze = drillarm_bringup.analysis:main',
-            'reproduce = drillarm_bringup.reproduce:main',
             'repair = drillarm_bringup.repair:main',
         ],
     },

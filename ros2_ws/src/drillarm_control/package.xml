@@ -3,13 +3,13 @@
 <package format="3">
   <name>drillarm_control</name>
   <version>0.1.0</version>
-  <description>ESO + LTV-MPC (OSQP) with friction feedforward, PID and ADRC baselines, offline simulator, PSO tuning and the controller node.</description>
+  <description>ESO + LTV-MPC (OSQP) with friction feedforward, PID and ADRC baselines, their configurations and the controller node.</description>
   <maintainer email="maintainers@drillarm.org">drillarm maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>drillarm_msgs_py</exec_depend>
-  <exec_depend>drillarm_plant</exec_depend>
+  <exec_depend>drillarm_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

@@ -18,13 +18,11 @@ setup(
     zip_safe=True,
     maintainer='drillarm maintainers',
     maintainer_email='maintainers@drillarm.org',
-    description='ESO + LTV-MPC (OSQP) with friction feedforward, PID and ADRC baselines, offline simulator, PSO tuning and the controller node.',
+    description='ESO + LTV-MPC (OSQP) with friction feedforward, PID and ADRC baselines, their configurations and the controller node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'controller_node = drillarm_control.controller_node:main',
-            'simulate = drillarm_control.simulate:main',
-            'tune = drillarm_control.tune:main'
         ],
     },
 )

@@ -3,7 +3,7 @@
 <package format="3">
   <name>drillarm_msgs_py</name>
   <version>0.1.0</version>
-  <description>drillarm graph contract: topic names, QoS, common_interfaces message mapping, units and conversions.</description>
+  <description>drillarm graph contract: topic names, QoS, common_interfaces message mapping, units and conversions; node support and node timing statistics.</description>
   <maintainer email="maintainers@drillarm.org">drillarm maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -13,6 +13,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -14,7 +14,7 @@ setup(
     zip_safe=True,
     maintainer='drillarm maintainers',
     maintainer_email='maintainers@drillarm.org',
-    description='drillarm graph contract: topic names, QoS, common_interfaces message mapping, units and conversions.',
+    description='drillarm graph contract: topic names, QoS, common_interfaces message mapping, units and conversions; node support and node timing statistics.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

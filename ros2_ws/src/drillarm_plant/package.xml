@@ -3,12 +3,13 @@
 <package format="3">
   <name>drillarm_plant</name>
   <version>0.1.0</version>
-  <description>Electro-hydraulic drill-arm plant simulator (slew motor + worm gear, pitch cylinder + linkage) and its ROS 2 node.</description>
+  <description>Electro-hydraulic drill-arm plant simulator (slew motor + worm gear, pitch cylinder + linkage), the scenarios and the plant node.</description>
   <maintainer email="maintainers@drillarm.org">drillarm maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>drillarm_msgs_py</exec_depend>
+  <exec_depend>drillarm_description</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 

@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer='drillarm maintainers',
     maintainer_email='maintainers@drillarm.org',
-    description='Electro-hydraulic drill-arm plant simulator (slew motor + worm gear, pitch cylinder + linkage) and its ROS 2 node.',
+    description='Electro-hydraulic drill-arm plant simulator (slew motor + worm gear, pitch cylinder + linkage), the scenarios and the plant node.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

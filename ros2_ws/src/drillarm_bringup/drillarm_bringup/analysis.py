@@ -17,7 +17,7 @@ axis' ``alignment`` says so. A sample without a match is NaN. ``t = (stamp - sta
 with ``stamp_0`` the first ground-truth stamp of the run (0 in lockstep, so ``t`` is the
 scenario time).
 
-Metrics per axis (``drillarm_control.metrics.compute_metrics``): ``e = r - y`` with ``r`` the
+Metrics per axis (``drillarm_bringup.metrics.compute_metrics``): ``e = r - y`` with ``r`` the
 reference the controller tracked and ``y`` the **true** position (ground truth), ``u`` the
 **commanded** valve current; samples where any of the three is missing are left out (their
 count is reported) and the ZOH rule holds the previous sample over the gap. Violations are
@@ -57,17 +57,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from drillarm_control.metrics import METRIC_KEYS, compute_metrics
 from drillarm_msgs_py import conversions, topics, types
 
 from . import bag as baglib
+from .metrics import METRIC_KEYS, compute_metrics
 
 DU_MAX_A = 0.005
 """Per-period current-change limit for the violation count, A (SPEC 4.2, chosen)."""
 
 
 def _u_max() -> float:
-    from drillarm_plant.params import ValveParams
+    from drillarm_description.params import ValveParams
     return ValveParams().u_max
 
 

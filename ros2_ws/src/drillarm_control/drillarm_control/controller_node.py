@@ -7,7 +7,8 @@ One controller per axis of the scenario, built by :func:`drillarm_control.config
 from the named configuration and the per-axis parameters ``<axis>.<section>.<key>``
 (declared from the configuration, so a parameter file of the configs/tuner layout loads
 as is). The reference preview is ``AxisScenario.reference`` of the same scenario file,
-evaluated on the sample grid exactly as :mod:`drillarm_control.simulate` does.
+evaluated on the sample grid exactly as the offline loop :mod:`drillarm_sim.simulate` does
+(:class:`drillarm_control.reference.ReferenceTable`).
 
 Subscribes per axis ``/drillarm/<axis>/sensor`` and ``.../pressure``; publishes
 ``.../valve_current`` (stamped with the sample it answers), ``.../reference`` (r, r_dot at
@@ -78,8 +79,8 @@ import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.node_support import NodeSpec, ParameterError, declare_realtime, float_range, run_nodes
+from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import MESSAGE_TYPES
-from drillarm_plant.timing import DelayStats
 from rcl_interfaces.msg import (
     ParameterDescriptor,
     SetParametersResult,
@@ -91,7 +92,7 @@ from rclpy.parameter import Parameter
 
 from .configs import KINDS, config_from_parameters, flatten_axis, list_configs, load_config, make_controller
 from .model import build_model
-from .simulate import ReferenceTable
+from .reference import ReferenceTable
 
 CLOCK_MODES = ("lockstep", "realtime")
 TRIGGERS = ("arrival", "timer")
@@ -240,6 +241,7 @@ class ControllerNode(Node):
         return value
 
     def _declare(self) -> None:
+        # import-linter: allowed until the trajectory interface lands (issue 11)
         from drillarm_plant.scenarios import load_scenario
 
         P = self._param

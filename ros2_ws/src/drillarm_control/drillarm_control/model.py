@@ -19,7 +19,7 @@ Pitch (V1 = V_10 + A_1 y, V2 = V_20 + A_2 (L - y)):
 The unknown parts (load, its derivative, model error) are the lumped ``d`` that the ESO
 estimates as z4 (units of x3': rad/s^3 or m/s^3).
 
-The model is built from the *nominal* :class:`drillarm_plant.params.PlantParams` (the
+The model is built from the *nominal* :class:`drillarm_description.params.PlantParams` (the
 controller keeps nominal values even when the plant is off nominal, SPEC 5).
 """
 from __future__ import annotations
@@ -112,7 +112,7 @@ def build_model(axis: str, plant_params=None, friction_eps: float | None = None)
     """
     check_axis(axis)
     if plant_params is None:
-        from drillarm_plant.params import PlantParams
+        from drillarm_description.params import PlantParams
 
         plant_params = PlantParams()
     plant_params.validate()
@@ -171,7 +171,7 @@ def equilibrium_pressures(axis: str, plant_params=None, y: float | None = None) 
     """
     check_axis(axis)
     if plant_params is None:
-        from drillarm_plant.params import PlantParams
+        from drillarm_description.params import PlantParams
 
         plant_params = PlantParams()
     ps = plant_params.fluid.p_s

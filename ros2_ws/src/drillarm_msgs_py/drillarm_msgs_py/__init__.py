@@ -2,5 +2,6 @@
 field mapping (``types``), and message <-> value conversions (``conversions``).
 
 ``topics`` is pure Python; ``types``/``conversions`` import message classes only;
-``qos`` imports rclpy.
+``qos`` imports rclpy. Node support: ``node_support``, ``realtime``, and the node timing
+statistics ``timing`` (pure Python). Imports no other drillarm package.
 """

@@ -1,2 +1,2 @@
 """Electro-hydraulic drill-arm plant simulator (slew motor + worm gear, pitch cylinder +
-linkage) and its ROS 2 node."""
+linkage), the scenarios and the plant node. The nominal parameters are in drillarm_description."""

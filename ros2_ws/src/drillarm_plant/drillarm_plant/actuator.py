@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from drillarm_description.params import FluidParams, FrictionParams, ValveParams
 
 from . import _kernels as K
-from .params import FluidParams, FrictionParams, ValveParams
 
 RK4_STABILITY_LIMIT = 2.5
 """Largest |lambda| h accepted for any fast linear mode (RK4's real-axis limit is 2.785)."""

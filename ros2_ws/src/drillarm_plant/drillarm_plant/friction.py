@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 
+from drillarm_description.params import FrictionParams
+
 from . import _kernels as K
-from .params import FrictionParams
 
 
 def sliding_friction(v: float, fp: FrictionParams) -> float:

@@ -7,8 +7,7 @@ so dtheta = arccos(cos(beta) - (y^2 + 2 c y) / (2 a b)) - beta (rad).
 from __future__ import annotations
 
 import numpy as np
-
-from .params import LinkageParams
+from drillarm_description.params import LinkageParams
 
 
 def joint_angle(y: float | np.ndarray, linkage: LinkageParams | None = None) -> float | np.ndarray:

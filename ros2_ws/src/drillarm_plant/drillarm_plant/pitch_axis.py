@@ -8,9 +8,10 @@ End stops at 0 and L (stiff contact). Equations: ``_kernels``; joint angle: ``li
 """
 from __future__ import annotations
 
+from drillarm_description.params import PlantParams
+
 from . import _kernels as K
 from .actuator import HydraulicAxis, base_vector
-from .params import PlantParams
 
 
 class PitchAxis(HydraulicAxis):

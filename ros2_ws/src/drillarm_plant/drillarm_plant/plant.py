@@ -16,11 +16,11 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+from drillarm_description.params import PlantParams
 from drillarm_msgs_py.topics import AXES
 
 from . import _kernels as K
 from .actuator import HydraulicAxis
-from .params import PlantParams
 from .pitch_axis import PitchAxis
 from .scenarios import Scenario, load_scenario
 from .sensors import AxisSensor, Measurement, SensorParams

@@ -27,7 +27,7 @@ Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeata
    the arm's response is visible. A complete answer stamped with the current sample
    resumes lockstep.
 6. At the end (``duration_s``, default the scenario's: n = round(duration / period)
-   periods, the same count as drillarm_control.simulate) the node logs, publishes final
+   periods, the same count as drillarm_sim.simulate) the node logs, publishes final
    diagnostics and, with ``exit_at_end``, exits 0 after its subscribers have acknowledged
    every message; without it the node stays (sim time paused, no samples) and republishes
    its diagnostics (mode ``ended``) every ``ENDED_DIAG_PERIOD_S``.
@@ -91,6 +91,7 @@ import time
 from collections import deque
 from dataclasses import fields, replace
 
+from drillarm_description.params import PlantParams
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.node_support import (
@@ -101,6 +102,7 @@ from drillarm_msgs_py.node_support import (
     integer_range,
     run_nodes,
 )
+from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
 from rcl_interfaces.msg import (
     ParameterDescriptor,
@@ -112,11 +114,9 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from .params import PlantParams
 from .plant import Plant
 from .scenarios import load_scenario
 from .sensors import DROPOUT_MODES, SensorParams
-from .timing import DelayStats
 
 CLOCK_MODES = ("lockstep", "realtime")
 DIAG_EVERY_PERIODS = 100

@@ -9,9 +9,10 @@ contact on the motor shaft. Equations: ``_kernels``.
 """
 from __future__ import annotations
 
+from drillarm_description.params import PlantParams
+
 from . import _kernels as K
 from .actuator import HydraulicAxis, base_vector
-from .params import PlantParams
 
 
 class SlewAxis(HydraulicAxis):

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import math
 
+from drillarm_description.params import FluidParams, ValveParams
+
 from . import _kernels as K
-from .params import FluidParams, ValveParams
 
 
 def clamp_current(i: float, valve: ValveParams) -> tuple[float, bool]:

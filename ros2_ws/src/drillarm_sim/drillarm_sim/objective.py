@@ -59,9 +59,8 @@ from typing import Any
 
 import numpy as np
 import yaml
-
-from .ahp import objective_weights
-from .configs import (
+from drillarm_bringup.metrics import compute_metrics, hold_intervals
+from drillarm_control.configs import (
     CONFIG_DIR,
     INHERITS,
     ControllerConfig,
@@ -70,7 +69,8 @@ from .configs import (
     load_config,
     make_controller,
 )
-from .metrics import compute_metrics, hold_intervals
+
+from .ahp import objective_weights
 from .pso import DEFAULT_PENALTY, Param, ParamSpace
 
 #: SPEC 4.3 step test and validation case of each axis (SPEC 4.3, 5).
@@ -232,7 +232,7 @@ def _plain(v: Any) -> Any:
 
 
 def parse_roundtrip(config: ControllerConfig) -> ControllerConfig:
-    from .configs import parse_config
+    from drillarm_control.configs import parse_config
 
     return parse_config(config_to_data(config), config.name)
 
@@ -294,10 +294,9 @@ def run_axis(axis: str, scenario, config: ControllerConfig, plant_params=None, p
     max_error: stop ('diverged') when |r - y| exceeds it or turns non-finite.
     bound_fn(k, t, r, y, u) -> bool: checked every ``check_every`` samples; True stops ('bound').
     """
+    from drillarm_control.reference import ReferenceTable
     from drillarm_plant.plant import Plant
     from drillarm_plant.scenarios import load_scenario
-
-    from .simulate import ReferenceTable
 
     sc = load_scenario(scenario)
     plant = Plant(plant_params, sc, period_s=period_s)

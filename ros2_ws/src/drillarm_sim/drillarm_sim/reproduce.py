@@ -1,6 +1,6 @@
 """Reproduce the paper's comparisons (its Tables 2-7) on this plant with one command.
 
-``ros2 run drillarm_bringup reproduce [--out DIR] [--offline] [--retune] [--layout L]``
+``ros2 run drillarm_sim reproduce [--out DIR] [--offline] [--retune] [--layout L]``
 
 Runs every case of the paper on both axes (paper_slew, paper_pitch) through the real
 ROS 2 graph in lockstep (``--layout``: the launcher's process layout, default composed;
@@ -72,15 +72,15 @@ class Series:
 
 
 def _run_offline(axis: str, case: str) -> Series:
-    from drillarm_control.simulate import simulate
+    from .simulate import simulate
     res = simulate(SCENARIO[axis], case)
     tr = res.axes[axis]
     return Series(tr.t, tr.r, tr.y, tr.u, dict(tr.metrics), tr.status)
 
 
 def _run_graph(axis: str, case: str, bag_root: Path, layout: str | None = None) -> Series:
-    from .analysis import axis_metrics, load_run
-    from .launcher import RunSpec, run_graph
+    from drillarm_bringup.analysis import axis_metrics, load_run
+    from drillarm_bringup.launcher import RunSpec, run_graph
     bag = bag_root / f"{SCENARIO[axis]}_{case}_lockstep"
     if not bag.exists():  # re-use finished bags of an interrupted reproduce
         bag = run_graph(RunSpec(scenario=SCENARIO[axis], controller=case, out_dir=bag_root,
@@ -95,8 +95,9 @@ def graph_status(run, axis: str) -> str:
     """The offline simulator's loop status (simulate.axis_status: divergence monitor, divergence,
     stop contact, limit cycle in the holds) of one axis of a recorded run, on the samples that
     have reference and true position."""
-    from drillarm_control.simulate import axis_range, axis_status
-    from drillarm_plant.params import PlantParams
+    from drillarm_description.params import PlantParams
+
+    from .simulate import axis_range, axis_status
     ax = run.axes[axis]
     ok = np.isfinite(ax.r) & np.isfinite(ax.y)
     lo, hi = axis_range(PlantParams(), axis)
@@ -222,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, help="output folder (default runs/reproduce-<timestamp>/)")
     ap.add_argument("--offline", action="store_true", help="offline simulator instead of the ROS graph")
     ap.add_argument("--retune", action="store_true", help="redo PSO/ITAE tuning first (long)")
-    from .launcher import LAYOUTS, default_layout
+    from drillarm_bringup.launcher import LAYOUTS, default_layout
     ap.add_argument("--layout", choices=tuple(LAYOUTS),
                     help="process layout of the graph runs (launcher --layout; default composed)")
     ap.add_argument("--axis", choices=("slew", "pitch"), action="append", help="only this axis (repeatable)")
@@ -230,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     out = args.out or Path("runs") / f"reproduce-{_dt.datetime.now():%Y%m%d-%H%M%S}"
     out.mkdir(parents=True, exist_ok=True)
     if args.retune:
-        from drillarm_control.tune import retune_all
+        from .tune import retune_all
         retune_all(out / "tuning")
     axes = args.axis or ["slew", "pitch"]
     runs: dict[tuple[str, str], Series] = {}

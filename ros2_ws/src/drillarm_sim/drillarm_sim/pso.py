@@ -362,7 +362,7 @@ class DaskBackend:
     """A Dask distributed cluster: ``DaskBackend(address)`` connects to a running scheduler
     (``tcp://host:8786``), ``DaskBackend(client=c)`` reuses a client. The objective is
     scattered once per batch; ``client.gather`` returns the results in submission order.
-    The workers must be able to import drillarm_control (same environment)."""
+    The workers must be able to import drillarm_sim and drillarm_control (same environment)."""
 
     name = "dask"
 

@@ -5,12 +5,12 @@ at step k, t_k = k period_ns (integer ns); m = plant.measure()[axis];
 ref = scenario.axes[axis].reference((k + i) period_ns 1e-9, i = 0..preview)[0];
 u = ctrl.step(m.position, m.p1, m.p2, ref); plant.step({axis: u}).
 
-:class:`ReferenceTable` evaluates the reference once on the whole sample grid and hands
-out slices; the test suite checks that the slices equal the per-step evaluation of the
-contract exactly (``np.array_equal``), and ``contract_reference=True`` uses the per-step
-evaluation literally.
+:class:`drillarm_control.reference.ReferenceTable` (the controller node's own) evaluates the
+reference once on the whole sample grid and hands out slices; the test suite checks that the
+slices equal the per-step evaluation of the contract exactly (``np.array_equal``), and
+``contract_reference_eval=True`` uses the per-step evaluation (:func:`contract_reference`) literally.
 
-CLI: ``python -m drillarm_control.simulate --scenario paper_slew --controller pltv_mpc``
+CLI: ``ros2 run drillarm_sim simulate --scenario paper_slew --controller pltv_mpc``
 prints the SPEC 6 metrics per axis (currents in mA in the printed table only).
 """
 from __future__ import annotations
@@ -21,23 +21,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-
-from .configs import load_config, make_controller
-from .metrics import compute_metrics
-
-
-class ReferenceTable:
-    """Reference positions on the sample grid t = n period_ns 1e-9 (n = 0 .. n_samples + preview)."""
-
-    def __init__(self, axis_scenario, period_ns: int, n_samples: int, preview: int):
-        self.preview = int(preview)
-        n = np.arange(n_samples + preview + 1, dtype=np.int64)
-        self.t = (n * int(period_ns)) * 1e-9
-        self.pos = np.ascontiguousarray(axis_scenario.reference(self.t)[0], dtype=float)
-
-    def at(self, k: int) -> np.ndarray:
-        """Positions at t_k .. t_k + preview Ts (a view)."""
-        return self.pos[k: k + self.preview + 1]
+from drillarm_bringup.metrics import compute_metrics
+from drillarm_control.configs import load_config, make_controller
+from drillarm_control.reference import ReferenceTable
 
 
 def contract_reference(axis_scenario, k: int, period_ns: int, preview: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""PSO tuning CLI (SPEC 4.3, 4.4): ``ros2 run drillarm_control tune`` / ``python -m drillarm_control.tune``.
+"""PSO tuning CLI (SPEC 4.3, 4.4): ``ros2 run drillarm_sim tune`` / ``python -m drillarm_sim.tune``.
 
 Examples::
 
@@ -35,8 +35,9 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+from drillarm_control.configs import CONFIG_DIR, INHERITS, ControllerConfig, load_config
+
 from .ahp import OBJECTIVE_MATRIX, objective_weights
-from .configs import CONFIG_DIR, INHERITS, ControllerConfig, load_config
 from .objective import (
     TUNED_SECTION,
     TUNING_CASES,
