@@ -281,6 +281,7 @@ class Graph:
                          else SingleThreadedExecutor(context=self.context))
         self.executor.add_node(self.node)
         self._lock = threading.Lock()
+        self._traj_pub = None
 
     # publishing / collecting
     def publisher(self, topic: str, msg_type: type, qos):
@@ -346,6 +347,19 @@ class Graph:
         return self.spin_until(lambda: all(matched(e) >= count for e in eps), timeout_s, alive)
 
     # parameters of another node
+    def send_trajectory(self, msgs, alive: Sequence[NodeProcess] = (), timeout_s: float = 180.0) -> None:
+        """Publish JointTrajectory message(s) on /drillarm/trajectory once a controller subscribes (the
+        plant's scenario player stands in: drillarm_plant.scenario_player.trajectory_messages)."""
+        from drillarm_msgs_py import qos, topics
+        from drillarm_msgs_py.types import MESSAGE_TYPES
+
+        if self._traj_pub is None:
+            self._traj_pub = self.publisher(topics.TRAJECTORY, MESSAGE_TYPES["trajectory"], qos.TRAJECTORY)
+        assert self.wait_for_matched([self._traj_pub], 1, timeout_s, alive=alive), "no trajectory subscriber"
+        for m in (msgs if isinstance(msgs, list | tuple) else [msgs]):
+            self._traj_pub.publish(m)
+        self.spin_for(0.05)
+
     def set_parameters(self, node_name: str, values: Mapping[str, object], timeout_s: float = 30.0) -> list:
         """SetParameters on ``node_name``; returns the SetParametersResult list (successful, reason)."""
         from rclpy.parameter import Parameter

@@ -18,7 +18,9 @@ from drillarm_bringup.metrics import compute_metrics
 from drillarm_control.configs import CONFIG_DIR, load_config
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_bringup.launcher import scenario_controller_params
 from drillarm_msgs_py.types import MESSAGE_TYPES
+from drillarm_plant.scenario_player import trajectory_messages
 from drillarm_sim.simulate import simulate
 
 pytestmark = pytest.mark.timeout(900)
@@ -43,7 +45,8 @@ def test_lockstep_over_dds_reproduces_simulate_exactly(start_node, graph, scenar
     cmd = _collect(graph, "valve_current", axes)
     sens = _collect(graph, "sensor", axes)
     ref = _collect(graph, "reference", axes)
-    ctrl = start_node("drillarm_control", "controller_node", {"scenario": scenario, "controller": "pltv_mpc"})
+    ctrl = start_node("drillarm_control", "controller_node",
+                      {**scenario_controller_params(scenario), "controller": "pltv_mpc"})
     assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180, alive=[ctrl]), \
         ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
@@ -123,7 +126,8 @@ def test_lockstep_nan_and_stale_input_give_zero_and_error_then_resume(start_node
         return (y_meas, 3.5e6, 3.5e6)
     fp = FakePlant(graph, "slew", sample)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {"scenario": "step_slew", "controller": "pltv_mpc", "stale_timeout_s": 0.3})
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "stale_timeout_s": 0.3})
+    graph.send_trajectory(trajectory_messages("step_slew"), alive=[ctrl])
     assert graph.wait_for_matched([fp.pub_s, fp.pub_p], 1, 180, alive=[ctrl]), ctrl.output()
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 60, alive=[ctrl])
     fp.run(150)
@@ -150,8 +154,9 @@ def test_realtime_stale_sensor_gives_zero_then_resumes(start_node, graph):
     cmds = graph.collect(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {"scenario": "step_slew", "controller": "pltv_mpc", "clock_mode": "realtime",
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "clock_mode": "realtime",
                        "rate_hz": 200.0, "stale_timeout_s": 0.3})
+    graph.send_trajectory(trajectory_messages("step_slew"), alive=[ctrl])
     assert graph.wait_for_matched([pub_s, pub_p], 1, 180, alive=[ctrl]), ctrl.output()
     send = {"sensor": True}
 
@@ -178,32 +183,24 @@ def test_realtime_stale_sensor_gives_zero_then_resumes(start_node, graph):
     assert "control resumed" in ctrl.output()
 
 
-def test_reference_outside_axis_limits_is_clipped_and_reported(start_node, graph, tmp_path):
-    # a scenario whose slew target lies beyond the 2 rad stop (the plant would refuse it)
-    path = tmp_path / "beyond_stop.yaml"
-    path.write_text("name: beyond_stop\ndescription: slew target past the stop\nduration_s: 1.0\naxes:\n"
-                    "  slew:\n    initial: 1.9\n    moves:\n      - {t0: 0.01, t1: 0.01, to: 2.5}\n"
-                    "    load: []\n")
-    fp = FakePlant(graph, "slew", lambda k: (1.9, 3.5e6, 3.5e6))
+def test_start_up_holds_the_measured_position_until_a_trajectory_comes(start_node, graph):
+    """Started without a scenario (as on a machine): the reference is the first measured position."""
+    fp = FakePlant(graph, "slew", lambda k: (1.234, 3.5e6, 3.5e6))
     refs = graph.collect(topics.reference("slew"), MESSAGE_TYPES["reference"], qos.LOOP)
-    ctrl = start_node("drillarm_control", "controller_node", {"scenario": str(path)})
+    ctrl = start_node("drillarm_control", "controller_node", {"axes": ["slew"]})
     assert graph.wait_for_matched([fp.pub_s, fp.pub_p], 1, 180, alive=[ctrl]), ctrl.output()
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 60, alive=[ctrl])
     fp.run(40)
     assert graph.spin_until(lambda: len(refs) >= 40, 30)
-    r = [cv.reference_values(m)[0] for m in refs[:40]]
-    assert r[:10] == [1.9] * 10 and r[10:] == [2.0] * 30     # clipped to the slew range 0..2 rad
-    assert all(math.isfinite(fp.answers[k]) and abs(fp.answers[k]) <= 0.020 for k in range(40))
-    assert graph.spin_until(lambda: any(int(v["reference_clipped"]) > 0 for _, _, v in
-                                        rosgraph.diagnostic_statuses(fp.diag, "controller_node/slew")), 30)
-    assert "clipped" in ctrl.output()
+    assert [cv.reference_values(m) for m in refs[:40]] == [(1.234, 0.0)] * 40
+    assert all(abs(fp.answers[k]) <= 0.020 for k in range(40))
 
 
 def test_realtime_plant_and_controller_track_a_step(start_node, graph):
     truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
     graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {"scenario": "step_slew", "controller": "pltv_mpc", "clock_mode": "realtime",
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "clock_mode": "realtime",
                        "stale_timeout_s": 0.5})
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 180, alive=[ctrl]), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
@@ -226,21 +223,22 @@ def test_realtime_plant_and_controller_track_a_step(start_node, graph):
     ({"rate_hz": 0.0}, r"rate_hz.*out of range"),
     ({"controller": "no_such_config"}, r"unknown configuration 'no_such_config'"),
     ({"controller": "pltv_mpc", "kind": "pid"}, r"contradicts"),
-    ({"scenario": "no_such_scenario"}, r"unknown scenario"),
+    ({"axes": ["slew", "roll"]}, r"axes must list distinct axes"),
+    ({"slew.motion.max_velocity": -1.0}, r"max_velocity"),
 ])
 def test_invalid_parameters_refused_at_start(start_node, params, reason):
-    p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew", **params})
+    p = start_node("drillarm_control", "controller_node", {"axes": ["slew"], **params})
     assert p.wait(180) == 2, p.output()
     assert p.wait_for_output(r"invalid parameters, not starting: .*" + reason, 5), p.output()
 
 
 def test_invalid_parameters_refused_at_runtime(start_node, graph):
-    p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew", "controller": "pltv_mpc"})
+    p = start_node("drillarm_control", "controller_node", {"axes": ["slew"], "controller": "pltv_mpc"})
     assert p.wait_for_output(r"controller pltv_mpc \(eso_mpc\) on slew", 180), p.output()
     node = "/controller_node"
     for bad, why in (({"slew.mpc.Nc": 50}, "Nc must be <= Np"), ({"slew.mpc.R": -5.0}, "weight R"),
                      ({"rate_hz": 0.0}, "rate_hz"), ({"slew.eso.w0": 0.0}, "w0"),
-                     ({"scenario": "step_pitch"}, "read-only")):
+                     ({"axes": ["pitch"]}, "read-only"), ({"slew.motion.max_velocity": 0.0}, "max_velocity")):
         res = graph.set_parameters(node, bad)
         assert not res[0].successful and why in res[0].reason, (bad, res[0].reason)
     mp = load_config("pltv_mpc").axis("slew").get("mpc")  # the shipped (PSO-tuned) values, unchanged
@@ -257,7 +255,7 @@ def test_parameter_file_of_the_config_layout_loads_as_is(start_node, graph):
     # a shipped PID configuration file (same layout as the tuner's output), no controller:=
     path = CONFIG_DIR / "pid.yaml"
     cfg = load_config(path)
-    p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew"}, params_files=[path])
+    p = start_node("drillarm_control", "controller_node", {"axes": ["slew"]}, params_files=[path])
     assert p.wait_for_output(r"controller pid \(pid\) on slew", 180), p.output()
     expect = {f"slew.pid.{k}": getattr(cfg.axis("slew").get("pid"), k) for k in ("Kp", "Ki", "Kd")}
     got = graph.get_parameters("/controller_node", [*expect, "kind", "controller"])
@@ -271,7 +269,7 @@ def test_parameter_file_that_inherits_gives_only_the_differences(start_node, gra
     path.write_text("/**:\n  ros__parameters:\n    config_name: my_tuned\n    inherits: pid\n"
                     "    slew:\n      pid: {Kp: 55.0}\n")
     base = load_config("pid").axis("slew").get("pid")
-    p = start_node("drillarm_control", "controller_node", {"scenario": "step_slew"}, params_files=[path])
+    p = start_node("drillarm_control", "controller_node", {"axes": ["slew"]}, params_files=[path])
     assert p.wait_for_output(r"controller my_tuned \(pid\) on slew", 180), p.output()
     got = graph.get_parameters("/controller_node", ["slew.pid.Kp", "slew.pid.Ki", "slew.pid.Kd", "kind"])
     assert got == {"slew.pid.Kp": 55.0, "slew.pid.Ki": base.Ki, "slew.pid.Kd": base.Kd, "kind": "pid"}

@@ -98,6 +98,14 @@ def _env() -> dict[str, str]:
     return env
 
 
+def scenario_controller_params(scenario) -> dict:
+    """controller_node's parameters for a scenario run (SPEC 4.6): its axes; the reference from the
+    plant's scenario player before the first sample (``await_trajectory``), so the run is the offline
+    one bit for bit; reference steps allowed (the step tests)."""
+    sc = load_scenario(scenario)
+    return {"axes": list(sc.axes), "await_trajectory": True, "trajectory.allow_steps": True}
+
+
 def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
     """The three nodes of one run, configured for ``spec`` (not started)."""
     scenario = load_scenario(spec.scenario)
@@ -112,7 +120,7 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
         log_path=logs / "plant_node.log")
     controller = NodeProcess(
         "controller_node", "drillarm_control", "controller_node",
-        params={"scenario": spec.scenario, "controller": spec.controller, "clock_mode": spec.mode,
+        params={**scenario_controller_params(scenario), "controller": spec.controller, "clock_mode": spec.mode,
                 "rate_hz": 1.0 / spec.period_s, "wait_for_subscribers": 1, **spec.controller_params},
         params_files=list(spec.params_files), log_path=logs / "controller_node.log")
     recorder = NodeProcess(

@@ -1,18 +1,26 @@
 """controller_node: the ROS 2 adapter of the drillarm controllers (SPEC 4, 8).
 
-``ros2 run drillarm_control controller_node --ros-args -p controller:=pltv_mpc -p scenario:=step_slew``
+``ros2 run drillarm_control controller_node --ros-args -p controller:=pltv_mpc``
 ``ros2 run drillarm_control controller_node --ros-args --params-file tuned.yaml`` (tuner output as is)
 
-One controller per axis of the scenario, built by :func:`drillarm_control.configs.make_controller`
-from the named configuration and the per-axis parameters ``<axis>.<section>.<key>``
-(declared from the configuration, so a parameter file of the configs/tuner layout loads
-as is). The reference preview is ``AxisScenario.reference`` of the same scenario file,
-evaluated on the sample grid exactly as the offline loop :mod:`drillarm_sim.simulate` does
-(:class:`drillarm_control.reference.ReferenceTable`).
+One controller per axis of ``axes`` (default both), built by
+:func:`drillarm_control.configs.make_controller` from the named configuration and the per-axis
+parameters ``<axis>.<section>.<key>`` (declared from the configuration, so a parameter file of
+the configs/tuner layout loads as is).
+
+Targets (SPEC 4.6): ``/drillarm/trajectory`` (trajectory_msgs/JointTrajectory, joints ``slew`` /
+``pitch``) spliced into each axis's reference by :mod:`drillarm_control.axis_reference` (the code
+the offline loop uses too); a single point at time_from_start 0 is a goal (a planned move within
+``<axis>.motion.*``). Until a trajectory arrives the axis holds the position measured at its first
+sample. Progress per axis on ``/drillarm/<axis>/trajectory_status`` (latched) and in
+``/diagnostics``; refusals are logged with the reason and change nothing. ``~/enable``
+(std_srvs/SetBool) and the parameter ``motion_enabled`` switch execution: disabled, trajectories
+are refused and a move in progress is stopped within the limits.
 
 Subscribes per axis ``/drillarm/<axis>/sensor`` and ``.../pressure``; publishes
 ``.../valve_current`` (stamped with the sample it answers), ``.../reference`` (r, r_dot at
-that sample), ``.../estimate`` (ESO z1..z4, controllers with an ESO) and ``/diagnostics``.
+that sample), ``.../estimate`` (ESO z1..z4, controllers with an ESO), ``.../trajectory_status``
+and ``/diagnostics``.
 
 Lockstep (``clock_mode: lockstep``): the period-k command is
 computed when the complete sample set of t_k (sensor and pressure of the axis, both
@@ -78,7 +86,15 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.node_support import NodeSpec, ParameterError, declare_realtime, float_range, run_nodes
+from drillarm_msgs_py.node_support import (
+    NodeSpec,
+    ParameterError,
+    declare_group,
+    declare_realtime,
+    float_range,
+    group_update,
+    run_nodes,
+)
 from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from rcl_interfaces.msg import (
@@ -90,9 +106,13 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from std_srvs.srv import SetBool
+
+from .axis_reference import Activity, AxisReference, ReferenceSet, TrajectoryOptions
 from .configs import KINDS, config_from_parameters, flatten_axis, list_configs, load_config, make_controller
 from .model import build_model
-from .reference import ReferenceTable
+from .motion import MotionSettings, axis_limits, default_motion
+from .trajectory import AxisTrajectory, TrajectoryPoint
 
 CLOCK_MODES = ("lockstep", "realtime")
 TRIGGERS = ("arrival", "timer")
@@ -147,8 +167,10 @@ class _Axis:
         m = POSITION_MARGIN * (y_max - y_min)
         self.y_lo, self.y_hi = y_min - m, y_max + m   # plausible measured positions
         self.ctrl = None
-        self.table: ReferenceTable | None = None
-        self.vel_table: list[float] = []
+        self.ref: AxisReference | None = None
+        self.motion: MotionSettings | None = None
+        self.status_key: tuple = ()
+        self.refusal_latest = False       # the newest trajectory event was a refusal
         self.s_ns = -1                    # latest sensor stamp, sim/wall ns
         self.y = math.nan
         self.s_wall = -math.inf           # monotonic arrival time of the latest sensor sample
@@ -196,7 +218,15 @@ class ControllerNode(Node):
         for a in self.axes:
             m = build_model(a)
             self.ax[a] = _Axis(a, m.y_min, m.y_max)
+            self.ax[a].motion = self._motion[a]
         self._install_controllers(self.config, self.axes, warm_up=True)
+        for a, ax in self.ax.items():
+            ax.ref = AxisReference(a, axis_limits(a, ax.motion), ax.motion, self.period_ns, ax.ctrl.preview,
+                                   self.trajectory_options)
+        self.refs = ReferenceSet({a: ax.ref for a, ax in self.ax.items()})
+        self.refs.set_enabled(self.motion_enabled, None)
+        self._early_trajectories: list = []   # real time: stamped trajectories before the stamp origin is known
+        self._got_trajectory: set[str] = set()
         self.step_count = 0
         self._last_diag_wall = time.monotonic()
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
@@ -218,8 +248,9 @@ class ControllerNode(Node):
         if self.clock_mode == "realtime":
             self._timer = self.create_timer(self._tick_period_s(), self._tick, clock=self._steady)
         self.get_logger().info(
-            f"controller {self.config.name} ({self.config.kind}) on {', '.join(self.axes)}, scenario "
-            f"{self.scenario.name}, {self.clock_mode} at {self.rate_hz:g} Hz")
+            f"controller {self.config.name} ({self.config.kind}) on {', '.join(self.axes)}, "
+            f"{self.clock_mode} at {self.rate_hz:g} Hz; targets from {topics.TRAJECTORY}"
+            + (", motion disabled" if not self.motion_enabled else ""))
 
     # --- parameters -----------------------------------------------------------------------
     def _param(self, name: str, default, description: str, *, read_only: bool = True, frange=None,
@@ -241,17 +272,20 @@ class ControllerNode(Node):
         return value
 
     def _declare(self) -> None:
-        # import-linter: allowed until the trajectory interface lands (issue 11)
-        from drillarm_plant.scenarios import load_scenario
-
         P = self._param
-        scen = P("scenario", "paper_slew", "scenario name or YAML path: its axes are controlled and its "
-                 "reference is tracked")
-        try:
-            self.scenario = load_scenario(scen)
-        except ValueError as exc:
-            raise ParameterError(f"parameter scenario: {exc}") from None
-        self.axes = tuple(a for a in ("slew", "pitch") if a in self.scenario.axes)
+        axes = P("axes", list(topics.AXES), "controlled axes (slew, pitch); each holds the position measured at "
+                 "its first sample until a trajectory arrives on /drillarm/trajectory")
+        bad = [a for a in axes if a not in topics.AXES]
+        if bad or not axes or len(set(axes)) != len(axes):
+            raise ParameterError(f"parameter axes must list distinct axes of {list(topics.AXES)}, got {list(axes)}")
+        self.axes = tuple(a for a in topics.AXES if a in axes)
+        self._motion = {a: declare_group(self, f"{a}.motion.", MotionSettings, default_motion(a)) for a in self.axes}
+        self.trajectory_options = declare_group(self, "trajectory.", TrajectoryOptions)
+        self.motion_enabled = P("motion_enabled", True, "execute trajectories (false: refuse them and stop a move "
+                                "in progress within the motion limits; also ~/enable)", read_only=False)
+        self.await_trajectory = P("await_trajectory", False, "subscribe to the samples only once a trajectory "
+                                  "for every controlled axis has come (a scenario run: the reference is there "
+                                  "from the first sample, as offline)")
         self.clock_mode = P("clock_mode", "lockstep", "lockstep (answer each sample of the sim-time plant) "
                             "or realtime (wall-clock timer at rate_hz)", choices=CLOCK_MODES)
         self.realtime_settings = declare_realtime(self, self.clock_mode == "realtime")
@@ -306,8 +340,8 @@ class ControllerNode(Node):
                              Parameter("config_name", value=self.config_label)])
         missing = [a for a in self.axes if a not in base.axes]
         if missing:
-            raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} of "
-                                 f"scenario {self.scenario.name!r}")
+            raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} (set axes "
+                                 "to the axes it has)")
         self._flat: dict[str, object] = {}
         for a in base.axes:
             for name, default in flatten_axis(base, a).items():
@@ -332,19 +366,17 @@ class ControllerNode(Node):
                 built[a] = make_controller(a, config, plant_params=None, period_s=ts)
                 if warm_up:  # JIT compile / first-call costs on a throwaway instance
                     tmp = make_controller(a, config, plant_params=None, period_s=ts)
-                    y0 = self.scenario.axes[a].initial
+                    y0 = 0.5 * (self.ax[a].y_min + self.ax[a].y_max)
                     tmp.reset(y0, 3.5e6, 3.5e6)
                     for _ in range(3):
                         tmp.step(y0, 3.5e6, 3.5e6, np.full(tmp.preview + 1, y0))
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
-        n = int(round(self.scenario.duration_s / ts))
         for a, c in built.items():
             ax = self.ax[a]
             ax.ctrl = c
-            ax.table = ReferenceTable(self.scenario.axes[a], int(round(ts * 1e9)), n, c.preview)
-            # r_dot on the same grid, for the reference topic (one scalar evaluation costs ~80 us)
-            ax.vel_table = np.asarray(self.scenario.axes[a].reference(ax.table.t)[1], dtype=float).tolist()
+            if ax.ref is not None:
+                ax.ref.retime(int(round(ts * 1e9)), c.preview)
             ax.need_reset = True
 
     def _on_set_parameters(self, params) -> SetParametersResult:
@@ -352,8 +384,23 @@ class ControllerNode(Node):
         rate = self.rate_hz
         stale = self.stale_timeout_s
         tuning = False
+        motion = {}
+        for a, ax in self.ax.items():
+            try:
+                new, taken = group_update(MotionSettings, f"{a}.motion.", ax.motion, params)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if taken:
+                motion[a] = new
+        enable = None
         for prm in params:
-            if prm.name in self._flat:
+            if prm.name.split(".")[0] in self.ax and ".motion." in prm.name:
+                continue
+            if prm.name == "motion_enabled":
+                if not isinstance(prm.value, bool):
+                    return SetParametersResult(successful=False, reason="motion_enabled must be true or false")
+                enable = prm.value
+            elif prm.name in self._flat:
                 if prm.type_ == Parameter.Type.NOT_SET:
                     return SetParametersResult(successful=False, reason=f"{prm.name} cannot be undeclared")
                 flat[prm.name] = prm.value
@@ -380,6 +427,17 @@ class ControllerNode(Node):
             self._flat = flat
             self.get_logger().info("parameters changed: controllers rebuilt, re-initialised from the next "
                                    "measurement")
+        for a, m in motion.items():
+            ax = self.ax[a]
+            ax.motion = m
+            ax.ref.set_limits(axis_limits(a, m), m)
+        if enable is not None and enable != self.motion_enabled:
+            self.motion_enabled = enable
+            self.refs.set_enabled(enable, self._now_rel())
+            self.get_logger().warning(f"motion {'enabled' if enable else 'disabled'}"
+                                      + ("" if enable else ": trajectories refused, a move in progress stops"))
+            for ax in self.ax.values():
+                self._publish_status(ax, force=True)
         self.stale_timeout_s = float(stale)
         if new_period_ns != self.period_ns:
             self.period_ns = new_period_ns
@@ -410,14 +468,24 @@ class ControllerNode(Node):
             self.msg_est[a] = cv.estimate_msg(0, [0.0] * 4)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.pub_status = {a: self.create_publisher(MESSAGE_TYPES["trajectory_status"], topics.trajectory_status(a),
+                                                    qos.STATUS) for a in self.axes}
+        self.create_subscription(MESSAGE_TYPES["trajectory"], topics.TRAJECTORY, self._on_trajectory, qos.TRAJECTORY)
+        self.create_service(SetBool, topics.ENABLE_SERVICE, self._on_enable)
         self._subscribed = False
         self._created_wall = time.monotonic()
-        if self.wait_subs <= 0:
+        if self._ready_to_subscribe():
             self._make_subscriptions()
 
     def _outputs_matched(self) -> bool:
         pubs = [*self.pub_cmd.values(), *self.pub_ref.values(), *self.pub_est.values()]
         return all(p.get_subscription_count() >= self.wait_subs for p in pubs)
+
+    def _ready_to_subscribe(self) -> bool:
+        """Subscribe to the samples: outputs matched (wait_for_subscribers) and, with await_trajectory, a
+        trajectory for every axis received."""
+        traj_ok = not self.await_trajectory or all(a in self._got_trajectory for a in self.axes)
+        return traj_ok and (self.wait_subs <= 0 or self._outputs_matched())
 
     def _make_subscriptions(self) -> None:
         self._subscribed = True
@@ -544,15 +612,93 @@ class ControllerNode(Node):
             self._answer(ax)
 
     # --- control --------------------------------------------------------------------------
-    def _reference(self, ax: _Axis, t_ns: int) -> np.ndarray:
-        pn = self.period_ns
-        if t_ns >= 0 and t_ns % pn == 0:
-            k = t_ns // pn
-            ref = ax.table.at(k)
-            if ref.size == ax.ctrl.preview + 1:
-                return ref
-        times = (t_ns + np.arange(ax.ctrl.preview + 1, dtype=np.int64) * pn) * 1e-9  # simulate's contract
-        return np.asarray(self.scenario.axes[ax.name].reference(times)[0], dtype=float)
+    # --- targets ----------------------------------------------------------------------------
+    def _now_rel(self) -> int | None:
+        """Reference time of the newest sample answered (ns from the stamp origin), None before any."""
+        done = [ax.answered_ns for ax in self.ax.values() if ax.answered_ns >= 0]
+        if not done or self._origin_ns is None:
+            return None
+        return max(done) - self._origin_ns
+
+    def _on_trajectory(self, msg) -> None:
+        """A JointTrajectory from the graph: checked now, spliced in at the next control step (SPEC 4.6)."""
+        try:
+            stamp_ns, joints, pts = cv.trajectory_values(msg)
+            if not joints:
+                raise ValueError("no joint_names")
+            if len(set(joints)) != len(joints):
+                raise ValueError(f"duplicate joint names {list(joints)}")
+        except ValueError as exc:
+            self._report([(tuple(self.axes), f"malformed trajectory: {exc}")])
+            return
+        if stamp_ns != 0 and self._origin_ns is None:
+            self._early_trajectories.append(msg)   # real time: the stamp means nothing before the origin
+            return
+        start = None if stamp_ns == 0 else stamp_ns - self._origin_ns
+        trajs = {}
+        for i, j in enumerate(joints):
+            trajs[j] = AxisTrajectory(j, start, tuple(
+                TrajectoryPoint(t, p[i], v[i] if v is not None else None, acc[i] if acc is not None else None)
+                for t, p, v, acc in pts))
+        why = self.refs.submit(trajs)
+        if not why:
+            self._got_trajectory.update(j for j in joints if j in self.ax)
+            if not self._subscribed and self._ready_to_subscribe():
+                self._make_subscriptions()
+        self._report(self.refs.take_refusals())
+        for j in joints:
+            if j in self.ax:
+                self._publish_status(self.ax[j])
+
+    def _report(self, refusals) -> None:
+        for axes, why in refusals:
+            self.get_logger().warning(f"trajectory refused, nothing of it applied: {why}")
+            for a in axes:
+                if a in self.ax:
+                    self.ax[a].refusal_latest = True
+                    self._publish_status(self.ax[a], force=True)
+        if refusals:
+            self._publish_diagnostics(max((ax.answered_ns for ax in self.ax.values()), default=0))
+
+    def _on_enable(self, request, response):
+        """~/enable (std_srvs/SetBool): the parameter motion_enabled, through the parameter callback."""
+        res = self.set_parameters([Parameter("motion_enabled", value=bool(request.data))])[0]
+        response.success = bool(res.successful)
+        response.message = (("motion enabled" if request.data else "motion disabled: trajectories refused, a "
+                             "move in progress stops within the limits") if res.successful else res.reason)
+        return response
+
+    def _publish_status(self, ax: _Axis, force: bool = False) -> None:
+        """The axis's trajectory status (latched topic) when it changed, or with ``force``."""
+        t_rel = self._now_rel()
+        st = ax.ref.status(t_rel if t_rel is not None else 0) if ax.ref is not None else None
+        if st is None:
+            return
+        key = (st.activity, st.in_position, st.accepted, st.refused, st.motion_enabled)
+        if key == ax.status_key and not force:
+            return
+        if st.accepted and key[2] != (ax.status_key[2] if ax.status_key else 0):
+            ax.refusal_latest = False
+        ax.status_key = key
+        if ax.refusal_latest:
+            level, text = "ERROR", f"refused: {st.last_refusal}"
+        elif not st.motion_enabled:
+            level, text = "WARN", "motion disabled" + (", stopping" if st.activity is Activity.STOPPING else "")
+        elif st.in_position:
+            level, text = "OK", "in position"
+        elif st.activity is Activity.MOVING:
+            level, text = "WARN", f"moving, {st.time_left_s:.3f} s left"
+        else:
+            level, text = "WARN", st.activity.value + ("" if st.activity is Activity.WAITING else ", not in position")
+        ns = (t_rel or 0) + (self._origin_ns or 0)
+        self.pub_status[ax.name].publish(cv.diagnostic_array(max(ns, 0), [cv.diagnostic_status(
+            f"controller_node/{ax.name}/trajectory", f"drillarm/{ax.name}", level, text, self._status_values(st))]))
+
+    @staticmethod
+    def _status_values(st) -> dict:
+        return {"activity": st.activity.value, "time_left_s": float(st.time_left_s), "in_position": st.in_position,
+                "target": float(st.target), "error": float(st.error), "motion_enabled": st.motion_enabled,
+                "accepted": st.accepted, "refused": st.refused, "last_refusal": st.last_refusal}
 
     def _control(self, ax: _Axis, ns: int, y: float, p1: float, p2: float, stale: str = "",
                  detail: str = "") -> None:
@@ -572,13 +718,6 @@ class ControllerNode(Node):
                                           f"control period {self.period_ns} ns: the plant's clock_mode or "
                                           "period is not this node's (set clock_mode and rate_hz = "
                                           "1/period_s of the plant)")
-        ref = self._reference(ax, t_ref)
-        if ref.min() < ax.y_min or ref.max() > ax.y_max:
-            ref = np.clip(ref, ax.y_min, ax.y_max)
-            ax.clipped += 1
-            if ax.clipped == 1:
-                self.get_logger().warning(f"{ax.name}: reference outside the axis limits [{ax.y_min}, "
-                                          f"{ax.y_max}] clipped (counted in diagnostics)")
         bad = stale
         if not bad and not (math.isfinite(y) and math.isfinite(p1) and math.isfinite(p2)):
             bad, detail = "non-finite measurement", f"position {y!r}, p1 {p1!r}, p2 {p2!r}"
@@ -591,6 +730,24 @@ class ControllerNode(Node):
                       f"{PRESSURE_RANGE_PA[0]:g}..{PRESSURE_RANGE_PA[1]:g} Pa)")
             ax.rejected += 1
             ax.rejected_range += 1
+        ref = vel = None
+        if not bad:
+            if self._early_trajectories:
+                early, self._early_trajectories = self._early_trajectories, []
+                for m in early:
+                    self._on_trajectory(m)
+            self.refs.begin_step(ax.name, t_ref, y)
+            refusals = self.refs.take_refusals()
+            if refusals:
+                self._report(refusals)
+        if ax.ref.started:
+            ref, vel = ax.ref.preview(t_ref)
+            if ref.min() < ax.y_min or ref.max() > ax.y_max:
+                ref = np.clip(ref, ax.y_min, ax.y_max)
+                ax.clipped += 1
+                if ax.clipped == 1:
+                    self.get_logger().warning(f"{ax.name}: reference outside the axis limits [{ax.y_min}, "
+                                              f"{ax.y_max}] clipped (counted in diagnostics)")
         if bad:
             u = 0.0
             ax.need_reset = True
@@ -624,12 +781,13 @@ class ControllerNode(Node):
                 u = 0.0
             ax.steps += 1
         ax.last_u = u
-        self._publish(ax, ns, u, ref, t_ref)
+        self._publish(ax, ns, u, ref, vel)
+        self._publish_status(ax)
         self.step_count += 1
         if self.clock_mode == "lockstep" and self.step_count % DIAG_EVERY_STEPS == 0:
             self._publish_diagnostics(ns)
 
-    def _publish(self, ax: _Axis, ns: int, u: float, ref: np.ndarray, t_ref_ns: int) -> None:
+    def _publish(self, ax: _Axis, ns: int, u: float, ref: np.ndarray | None, vel: float | None) -> None:
         a = ax.name
         if not ax.matched:  # the first command must not be lost to discovery
             end = time.monotonic() + MATCH_WAIT_S
@@ -641,13 +799,12 @@ class ControllerNode(Node):
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.effort[0] = u
         self.pub_cmd[a].publish(m)
-        r = self.msg_ref[a]
-        r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
-        r.position[0] = float(ref[0])
-        k, off = divmod(t_ref_ns, self.period_ns)
-        r.velocity[0] = (ax.vel_table[k] if off == 0 and 0 <= k < len(ax.vel_table)
-                         else float(self.scenario.axes[a].reference(t_ref_ns * 1e-9)[1]))
-        self.pub_ref[a].publish(r)
+        if ref is not None:   # (none before the first good sample: no reference yet)
+            r = self.msg_ref[a]
+            r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
+            r.position[0] = float(ref[0])
+            r.velocity[0] = vel
+            self.pub_ref[a].publish(r)
         z = ax.last_diag.get("z") if not ax.bad else None
         if z is not None and len(z) == 4:
             e = self.msg_est[a]
@@ -730,9 +887,10 @@ class ControllerNode(Node):
     def _supervise(self) -> None:
         now = time.monotonic()
         if not self._subscribed:
-            if self._outputs_matched():
+            if self._ready_to_subscribe():
                 self._make_subscriptions()
-            elif now - self._created_wall > READY_WAIT_S:
+            elif now - self._created_wall > READY_WAIT_S and (not self.await_trajectory
+                                                              or self._got_trajectory >= set(self.axes)):
                 self.get_logger().warning(f"outputs not matched by {self.wait_subs} subscriber(s) each "
                                           f"within {READY_WAIT_S:g} s: subscribing to the samples anyway")
                 self._make_subscriptions()
@@ -779,8 +937,12 @@ class ControllerNode(Node):
                  "no_new_sample_ticks": ax.held, "late_answers": ax.late_answers,
                  "skipped_samples": ax.skipped,
                  "off_grid_samples": ax.off_grid, "last_command_A": float(ax.last_u),
+                 **{f"trajectory.{k}": v for k, v in self._status_values(
+                     ax.ref.status(self._now_rel() or 0)).items()},
                  **(ax.response.summary("response_time") if self.clock_mode == "realtime" else {})}))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
+        for ax in self.ax.values():
+            self._publish_status(ax, force=True)
 
 
 def component(cli_args: list[str] | None = None) -> NodeSpec:

@@ -11,7 +11,9 @@ from collections.abc import Mapping, Sequence
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rosgraph_msgs.msg import Clock
+from builtin_interfaces.msg import Duration
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from .topics import JOINT_NAMES
 from .types import ESTIMATE_FIELDS, GROUND_TRUTH_FIELDS, PRESSURE_FIELDS
@@ -112,6 +114,46 @@ def reference_values(msg: JointState) -> tuple[float, float]:
     pos = msg.position[0] if len(msg.position) else math.nan
     vel = msg.velocity[0] if len(msg.velocity) else math.nan
     return pos, vel
+
+
+# --- trajectories -----------------------------------------------------------------------
+TrajectoryPointValues = tuple[int, tuple[float, ...], tuple[float, ...] | None, tuple[float, ...] | None]
+"""(time_from_start ns, positions, velocities or None, accelerations or None), one value per joint."""
+
+
+def trajectory_msg(stamp_ns: int, joints: Sequence[str], points: Sequence[TrajectoryPointValues]) -> JointTrajectory:
+    """A JointTrajectory; ``stamp_ns`` 0 = start now (SPEC 4.6)."""
+    msg = JointTrajectory()
+    msg.header.stamp = ns_to_stamp(int(stamp_ns))
+    msg.joint_names = list(joints)
+    for t_ns, pos, vel, acc in points:
+        p = JointTrajectoryPoint()
+        p.positions = [float(v) for v in pos]
+        p.velocities = [float(v) for v in vel] if vel is not None else []
+        p.accelerations = [float(v) for v in acc] if acc is not None else []
+        sec, nsec = divmod(int(t_ns), NS_PER_S)
+        p.time_from_start = Duration(sec=sec, nanosec=nsec)
+        msg.points.append(p)
+    return msg
+
+
+def trajectory_values(msg: JointTrajectory) -> tuple[int, tuple[str, ...], list[TrajectoryPointValues]]:
+    """(stamp ns, joint names, points) of a JointTrajectory; ValueError says what is malformed
+    (a point whose positions, velocities or accelerations do not give one value per joint)."""
+    joints = tuple(msg.joint_names)
+    n = len(joints)
+    out: list[TrajectoryPointValues] = []
+    for i, p in enumerate(msg.points):
+        if len(p.positions) != n:
+            raise ValueError(f"point {i} has {len(p.positions)} positions for {n} joint(s)")
+        for name, arr in (("velocities", p.velocities), ("accelerations", p.accelerations)):
+            if len(arr) not in (0, n):
+                raise ValueError(f"point {i} has {len(arr)} {name} for {n} joint(s) (give none or one per joint)")
+        t_ns = p.time_from_start.sec * NS_PER_S + p.time_from_start.nanosec
+        out.append((t_ns, tuple(float(v) for v in p.positions),
+                    tuple(float(v) for v in p.velocities) if len(p.velocities) else None,
+                    tuple(float(v) for v in p.accelerations) if len(p.accelerations) else None))
+    return stamp_to_ns(msg.header.stamp), joints, out
 
 
 # --- diagnostics ------------------------------------------------------------------------

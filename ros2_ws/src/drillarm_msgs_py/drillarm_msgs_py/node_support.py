@@ -22,7 +22,7 @@ from dataclasses import dataclass, fields
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 
-from . import realtime
+from . import realtime, schema
 
 EXIT_INVALID_PARAMETERS = 2
 """Process exit code of a node refused at start because of a parameter."""
@@ -75,6 +75,45 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
     except ValueError as exc:
         raise ParameterError(str(exc)) from None
     return settings if active else None
+
+
+def declare_group(node, prefix: str, cls, defaults=None):
+    """Declare every field of the schema dataclass ``cls`` (drillarm_msgs_py.schema) as the parameter
+    ``<prefix><field>`` with its descriptor (fixed type, description, unit, range, read-only), and
+    return the validated instance (defaults from ``defaults``). ParameterError names a bad value."""
+    from rclpy.exceptions import ParameterException
+
+    base = defaults if defaults is not None else cls()
+    values = {}
+    for f in fields(cls):
+        name = prefix + f.name
+        default = getattr(base, f.name)
+        try:
+            v = node.declare_parameter(name, list(default) if isinstance(default, tuple) else default,
+                                       schema.descriptor(cls, f.name, name)).value
+        except ParameterException as exc:
+            raise ParameterError(f"parameter {name}: {exc}") from None
+        values[f.name] = v
+    try:
+        return schema.build(cls, values, base)
+    except ValueError as exc:
+        raise ParameterError(f"parameter {prefix}{exc}") from None
+
+
+def group_update(cls, prefix: str, current, params) -> tuple[object, list[str]]:
+    """``current`` with the run-time sets in ``params`` (rclpy Parameters named ``<prefix><field>``)
+    applied and validated; returns (new instance, names taken). ValueError names a bad value."""
+    values, taken = {}, []
+    for p in params:
+        if p.name.startswith(prefix) and p.name[len(prefix):] in {f.name for f in fields(cls)}:
+            values[p.name[len(prefix):]] = p.value
+            taken.append(p.name)
+    if not values:
+        return current, taken
+    try:
+        return schema.build(cls, values, current), taken
+    except ValueError as exc:
+        raise ValueError(f"{prefix}{exc}") from None
 
 
 @dataclass

@@ -22,12 +22,26 @@ DIAGNOSTICS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=LOOP_DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
+TRAJECTORY = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+"""Trajectories and goals: reliable, not latched (an old trajectory must not reach a controller that
+starts later; the scenario player sends each new subscriber the rest of the scenario, SPEC 4.6)."""
+
+STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""Trajectory status: latched, so a caller that subscribes later sees the current status at once."""
+
+
 def for_kind(kind: str) -> QoSProfile:
     """QoS for a topic kind (see types.kind_of)."""
     if kind == "clock":
         return CLOCK
     if kind == "diagnostics":
         return DIAGNOSTICS
+    if kind == "trajectory":
+        return TRAJECTORY
+    if kind == "trajectory_status":
+        return STATUS
     return LOOP
 
 

@@ -15,6 +15,12 @@ LOAD_UNITS: dict[str, str] = {"slew": "N m", "pitch": "N"}
 
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
+TRAJECTORY = "/drillarm/trajectory"
+"""Reference trajectories and goals for the controller (trajectory_msgs/JointTrajectory, joint names =
+the axis names ``slew`` / ``pitch``; SPEC 4.6). Any node on the domain may publish here: secure the
+domain on a machine (README, SROS2)."""
+ENABLE_SERVICE = "~/enable"
+"""controller_node's motion enable (std_srvs/SetBool), relative to the node: ``/controller_node/enable``."""
 
 
 def _check(axis: str) -> str:
@@ -53,9 +59,17 @@ def estimate(axis: str) -> str:
     return f"/drillarm/{_check(axis)}/estimate"
 
 
+def trajectory_status(axis: str) -> str:
+    """Progress of the axis's trajectory: activity, time left, in position, last refusal (controller,
+    latched)."""
+    return f"/drillarm/{_check(axis)}/trajectory_status"
+
+
 def all_topics(axes: tuple[str, ...] | list[str] = AXES) -> list[str]:
-    """Every drillarm topic for the given axes, plus /clock and /diagnostics (what the recorder takes)."""
-    out = [CLOCK, DIAGNOSTICS]
+    """Every drillarm topic for the given axes, plus /clock, /diagnostics and the trajectory input (what the
+    recorder takes)."""
+    out = [CLOCK, DIAGNOSTICS, TRAJECTORY]
     for a in axes:
-        out += [sensor(a), pressure(a), valve_current(a), ground_truth(a), reference(a), estimate(a)]
+        out += [sensor(a), pressure(a), valve_current(a), ground_truth(a), reference(a), estimate(a),
+                trajectory_status(a)]
     return out

@@ -11,6 +11,8 @@ imports the message classes but not rclpy.
 | ``/drillarm/<axis>/ground_truth`` | ``sensor_msgs/msg/JointState`` | named vector: ``name=GROUND_TRUTH_FIELDS``, values in ``position`` |
 | ``/drillarm/<axis>/reference`` | ``sensor_msgs/msg/JointState`` | ``name=[joint]``, ``position=[r]``, ``velocity=[r_dot]`` |
 | ``/drillarm/<axis>/estimate`` | ``sensor_msgs/msg/JointState`` | named vector: ``name=["z1","z2","z3","z4"]``, values in ``position`` |
+| ``/drillarm/trajectory`` | ``trajectory_msgs/msg/JointTrajectory`` | ``joint_names`` ⊂ {``slew``, ``pitch``}; points: ``positions`` (rad, m), optional ``velocities``, ``accelerations``, ``time_from_start``; ``header.stamp`` = start (zero: now; SPEC 4.6) |
+| ``/drillarm/<axis>/trajectory_status`` | ``diagnostic_msgs/msg/DiagnosticArray`` | one status ``controller_node/<axis>/trajectory``: level OK (in position) / WARN (moving, waiting) / ERROR (last trajectory refused); values ``TRAJECTORY_STATUS_FIELDS`` |
 | ``/diagnostics`` | ``diagnostic_msgs/msg/DiagnosticArray`` | one status per node and axis, values as key/value strings |
 | ``/clock`` | ``rosgraph_msgs/msg/Clock`` | simulated time (lockstep) |
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
 
 GROUND_TRUTH_FIELDS: tuple[str, ...] = (
     "position",         # true position, rad (slew gear angle) or m (cylinder stroke)
@@ -33,6 +36,17 @@ GROUND_TRUTH_FIELDS: tuple[str, ...] = (
 )
 ESTIMATE_FIELDS: tuple[str, ...] = ("z1", "z2", "z3", "z4")
 PRESSURE_FIELDS: tuple[str, ...] = ("p1", "p2")
+TRAJECTORY_STATUS_FIELDS: tuple[str, ...] = (
+    "activity",        # waiting (no sample yet), holding, moving, stopping (motion disabled mid-move)
+    "time_left_s",     # until the last point of the active trajectory, s
+    "in_position",     # true: at rest within <axis>.motion.position_tolerance of the target
+    "target",          # the last point (rad or m)
+    "error",           # measured position - target (rad or m)
+    "motion_enabled",  # ~/enable / motion_enabled
+    "accepted",        # trajectories accepted so far
+    "refused",         # trajectories refused so far
+    "last_refusal",    # the reason of the last refusal ('' = none)
+)
 
 MESSAGE_TYPES = {
     "sensor": JointState,
@@ -43,6 +57,8 @@ MESSAGE_TYPES = {
     "estimate": JointState,
     "diagnostics": DiagnosticArray,
     "clock": Clock,
+    "trajectory": JointTrajectory,
+    "trajectory_status": DiagnosticArray,
 }
 """Topic kind -> message class."""
 
@@ -55,6 +71,8 @@ TYPE_NAMES = {
     "estimate": "sensor_msgs/msg/JointState",
     "diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
     "clock": "rosgraph_msgs/msg/Clock",
+    "trajectory": "trajectory_msgs/msg/JointTrajectory",
+    "trajectory_status": "diagnostic_msgs/msg/DiagnosticArray",
 }
 """Topic kind -> ROS type name (as written in bags)."""
 
@@ -65,6 +83,8 @@ def kind_of(topic: str) -> str:
         return "clock"
     if topic == "/diagnostics":
         return "diagnostics"
+    if topic == "/drillarm/trajectory":
+        return "trajectory"
     parts = topic.strip("/").split("/")
     if len(parts) == 3 and parts[0] == "drillarm" and parts[2] in MESSAGE_TYPES:
         return parts[2]

@@ -115,6 +115,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .plant import Plant
+from .scenario_player import trajectory_messages
 from .scenarios import load_scenario
 from .sensors import DROPOUT_MODES, SensorParams
 
@@ -256,6 +257,10 @@ class PlantNode(Node):
         self.exit_at_end = P("exit_at_end", False, "lockstep: exit (code 0) at the end of the scenario "
                              "(false: stay, sim time paused, diagnostics 'ended' every second); a realtime "
                              "plant always exits at the end", read_only=False)
+        self.play_reference = P("play_reference", True, "publish the scenario's reference moves on "
+                                "/drillarm/trajectory (the stand-in for an operator console, SPEC 4.6): to each "
+                                "new subscriber the rest of the scenario from the plant's time; false = the arm "
+                                "is commanded from elsewhere")
         # fault injection (off by default): silence one axis's position sensor for a window
         self.silence_axis = P("fault.sensor_silence.axis", "", "FAULT INJECTION: axis whose position "
                               "sensor publishes nothing during the window ('' = off)", choices=("", *sc.axes))
@@ -360,6 +365,9 @@ class PlantNode(Node):
         self.msg_clock = cv.clock_msg(0)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
+        self.pub_traj = (self.create_publisher(MESSAGE_TYPES["trajectory"], topics.TRAJECTORY, qos.TRAJECTORY)
+                         if self.play_reference else None)
+        self._traj_subs = 0
 
     def _graph_ready(self) -> bool:
         for a in self.axes:
@@ -629,7 +637,25 @@ class PlantNode(Node):
             out[a] = u if t_end - t <= self.watchdog_timeout_s else 0.0
         return out
 
+    def _play_reference(self) -> None:
+        """Scenario player (SPEC 4.6): each new subscriber of /drillarm/trajectory gets the rest of the
+        scenario's reference from the plant's time, one trajectory per axis (stamp 0 = start now at the
+        start of the run; later the stamp of the plant's current sample)."""
+        if self.pub_traj is None or self.mode == "ended":
+            return
+        n = self.pub_traj.get_subscription_count()
+        if n <= self._traj_subs:
+            self._traj_subs = n
+            return
+        self._traj_subs = n
+        t_ns = self.plant.t_ns if self.mode != "waiting" else 0
+        origin = 0 if self.clock_mode == "lockstep" else self.t0_wall_ns
+        for msg in trajectory_messages(self.plant.scenario, t_ns, origin):
+            self.pub_traj.publish(msg)
+        self.get_logger().info(f"scenario reference sent from t = {t_ns * 1e-9:.3f} s ({n} subscriber(s))")
+
     def _supervise(self) -> None:
+        self._play_reference()
         if self.mode == "waiting":
             if self._graph_ready():
                 if self._ready_since is None:

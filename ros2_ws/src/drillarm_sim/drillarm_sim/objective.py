@@ -44,10 +44,8 @@ so once the finished cases' costs plus ``w1 ITAE_k/ITAE_0 + w2 U2_k/U2_0`` of th
 exceed the particle's personal best the run is stopped and that partial sum returned; the swarm
 moves exactly as with the full value.
 
-The loop is the offline simulator's contract (simulate.py: measure, reference preview from
-``ReferenceTable``, ``step``, ``plant.step``) without the recording of what the objective
-does not use; the test suite checks that it gives bit-identical ``y`` and ``u`` to
-``simulate()``.
+The loop is :class:`drillarm_sim.closed_loop.ClosedLoop`, the simulator's own, recording only what
+the objective uses.
 """
 
 from __future__ import annotations
@@ -71,6 +69,7 @@ from drillarm_control.configs import (
 )
 
 from .ahp import objective_weights
+from .closed_loop import ClosedLoop
 from .pso import DEFAULT_PENALTY, Param, ParamSpace
 
 #: SPEC 4.3 step test and validation case of each axis (SPEC 4.3, 5).
@@ -294,7 +293,6 @@ def run_axis(axis: str, scenario, config: ControllerConfig, plant_params=None, p
     max_error: stop ('diverged') when |r - y| exceeds it or turns non-finite.
     bound_fn(k, t, r, y, u) -> bool: checked every ``check_every`` samples; True stops ('bound').
     """
-    from drillarm_control.reference import ReferenceTable
     from drillarm_plant.plant import Plant
     from drillarm_plant.scenarios import load_scenario
 
@@ -303,32 +301,31 @@ def run_axis(axis: str, scenario, config: ControllerConfig, plant_params=None, p
     ts = plant.period_s
     n = int(round(sc.duration_s / ts))
     ctrl = make_controller(axis, config, plant_params=plant_params, period_s=ts)
-    m = plant.measure()[axis]
-    ctrl.reset(m.position, m.p1, m.p2)
-    table = ReferenceTable(sc.axes[axis], plant.period_ns, n, ctrl.preview)
+    loop = ClosedLoop(plant, {axis: ctrl})
     t = (np.arange(n, dtype=np.int64) * plant.period_ns) * 1e-9
     r, y, u = np.zeros(n), np.zeros(n), np.zeros(n)
-    currents = dict.fromkeys(plant.axes, 0.0)
     ax = plant.axis(axis)
-    k = 0
+    why = ""
+
+    def record(k, meas, refs, currents) -> bool:
+        nonlocal why
+        y[k] = ax.position
+        r[k] = refs[axis][0]
+        uk = u[k] = currents[axis]
+        if not (abs(r[k] - y[k]) <= max_error and math.isfinite(uk)):
+            why = "diverged"
+        elif bound_fn is not None and k % check_every == check_every - 1 and bound_fn(k, t, r, y, u):
+            why = "bound"
+        return bool(why)
+
     try:
-        for k in range(n):
-            m = plant.measure()[axis]
-            y[k] = ax.position
-            ref = table.at(k)
-            r[k] = ref[0]
-            uk = ctrl.step(m.position, m.p1, m.p2, ref)
-            u[k] = uk
-            e = abs(r[k] - y[k])
-            if not (e <= max_error and math.isfinite(uk)):
-                return LoopOutcome(t[:k + 1], r[:k + 1], y[:k + 1], u[:k + 1], False, "diverged")
-            if bound_fn is not None and k % check_every == check_every - 1 and bound_fn(k, t, r, y, u):
-                return LoopOutcome(t[:k + 1], r[:k + 1], y[:k + 1], u[:k + 1], False, "bound")
-            currents[axis] = uk
-            plant.step(currents)
+        done = loop.run(n, record)
     except _NUMERICAL_ERRORS as exc:
+        k = loop.k
         return LoopOutcome(t[:k + 1], r[:k + 1], y[:k + 1], u[:k + 1], False,
                            f"error: {type(exc).__name__}: {exc}")
+    if why:
+        return LoopOutcome(t[:done + 1], r[:done + 1], y[:done + 1], u[:done + 1], False, why)
     return LoopOutcome(t, r, y, u, True)
 
 

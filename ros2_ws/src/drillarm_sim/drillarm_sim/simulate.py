@@ -1,14 +1,8 @@
 """Offline closed loop: drillarm_plant.Plant + controllers + scenario (deterministic).
 
-The loop contract (brief; the ROS graph in lockstep must reproduce it bit for bit):
-at step k, t_k = k period_ns (integer ns); m = plant.measure()[axis];
-ref = scenario.axes[axis].reference((k + i) period_ns 1e-9, i = 0..preview)[0];
-u = ctrl.step(m.position, m.p1, m.p2, ref); plant.step({axis: u}).
-
-:class:`drillarm_control.reference.ReferenceTable` (the controller node's own) evaluates the
-reference once on the whole sample grid and hands out slices; the test suite checks that the
-slices equal the per-step evaluation of the contract exactly (``np.array_equal``), and
-``contract_reference_eval=True`` uses the per-step evaluation (:func:`contract_reference`) literally.
+The loop is :class:`drillarm_sim.closed_loop.ClosedLoop` (its docstring states the contract the ROS
+graph in lockstep reproduces bit for bit); this module records every signal of it and computes
+the SPEC 6 metrics.
 
 CLI: ``ros2 run drillarm_sim simulate --scenario paper_slew --controller pltv_mpc``
 prints the SPEC 6 metrics per axis (currents in mA in the printed table only).
@@ -23,13 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from drillarm_bringup.metrics import compute_metrics
 from drillarm_control.configs import load_config, make_controller
-from drillarm_control.reference import ReferenceTable
 
-
-def contract_reference(axis_scenario, k: int, period_ns: int, preview: int) -> np.ndarray:
-    """The reference preview exactly as the loop contract defines it."""
-    times = (np.arange(k, k + preview + 1, dtype=np.int64) * int(period_ns)) * 1e-9
-    return np.asarray(axis_scenario.reference(times)[0], dtype=float)
+from .closed_loop import ClosedLoop
 
 
 @dataclass
@@ -138,8 +127,8 @@ def axis_status(t: np.ndarray, r: np.ndarray, y: np.ndarray, y_min: float, y_max
 
 
 def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, seed: int = 0,
-             duration_s: float | None = None, sensor_params=None, contract_reference_eval: bool = False,
-             controllers: dict | None = None, axes: tuple[str, ...] | None = None) -> SimResult:
+             duration_s: float | None = None, sensor_params=None, controllers: dict | None = None,
+             axes: tuple[str, ...] | None = None) -> SimResult:
     """Run ``scenario`` (name, path or Scenario) under ``config`` (name, path or parsed).
 
     ``plant_params``: nominal PlantParams of the plant *and* the controller model (the
@@ -162,35 +151,24 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
     for a in run_axes:
         ctrls[a] = controllers[a] if controllers is not None else make_controller(
             a, cfg, plant_params=plant_params, period_s=ts)
-    meas = plant.measure()
-    for a, c in ctrls.items():
-        c.reset(meas[a].position, meas[a].p1, meas[a].p2)
-    tables = {a: ReferenceTable(sc.axes[a], period_ns, n, ctrls[a].preview) for a in run_axes}
+    loop = ClosedLoop(plant, ctrls)
     rec = {a: {k: np.zeros(n) for k in ("r", "y", "y_meas", "u", "u_applied", "load", "p1", "p2", "v",
                                        "st", "ost")} for a in run_axes}
     zrec = {a: np.full((n, 4), np.nan) for a in run_axes}
     hold = {a: np.zeros(n, dtype=bool) for a in run_axes}
     unstable = dict.fromkeys(run_axes, False)
-    currents = dict.fromkeys(plant.axes, 0.0)
-    t_wall = time.perf_counter()
-    for k in range(n):
-        meas = plant.measure()
+
+    def record(k, meas, refs, currents):
         truth = plant.truth()
         for a in run_axes:
-            c = ctrls[a]
-            ref = (contract_reference(sc.axes[a], k, period_ns, c.preview) if contract_reference_eval
-                   else tables[a].at(k))
-            m = meas[a]
-            u = c.step(m.position, m.p1, m.p2, ref)
-            currents[a] = u
-            d = c.diagnostics
+            d = ctrls[a].diagnostics
             tr = truth[a]
             ra = rec[a]
-            ra["r"][k] = ref[0]
+            ra["r"][k] = refs[a][0]
             ra["y"][k] = tr["position"]
             ra["v"][k] = tr["velocity"]
-            ra["y_meas"][k] = m.position
-            ra["u"][k] = u
+            ra["y_meas"][k] = meas[a].position
+            ra["u"][k] = currents[a]
             ra["load"][k] = tr["external_load"]
             ra["p1"][k] = tr["p1"]
             ra["p2"][k] = tr["p2"]
@@ -202,9 +180,13 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
             hold[a][k] = bool(d.get("holding", False))
             if d.get("status") == "unstable":
                 unstable[a] = True
-        plant.step(currents)
+
+    def after(k):
         for a in run_axes:
             rec[a]["u_applied"][k] = plant.applied_current[a]
+
+    t_wall = time.perf_counter()
+    loop.run(n, record, after)
     wall = time.perf_counter() - t_wall
     t = (np.arange(n, dtype=np.int64) * period_ns) * 1e-9
     out = {}
