@@ -28,13 +28,17 @@ CASES = [("paper_slew", "pltv_mpc", "slew"), ("paper_pitch", "pltv_mpc", "pitch"
 def exe(pkg: str, name: str) -> str:
     return str(Path(get_package_prefix(pkg)) / "lib" / pkg / name)
 
+from drillarm_plant.scenarios import load_scenario
+
 
 def run_case(scenario: str, controller: str, duration: float) -> tuple[float, float]:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
     with tempfile.TemporaryDirectory() as tmp:
         clog, plog = open(Path(tmp) / "c.log", "w+"), open(Path(tmp) / "p.log", "w+")
+        axes = "[" + ",".join(load_scenario(scenario).axes) + "]"
         ctrl = subprocess.Popen([exe("drillarm_control", "controller_node"), "--ros-args", "-p",
-                                 f"scenario:={scenario}", "-p", f"controller:={controller}"],
+                                 f"axes:={axes}", "-p", "await_trajectory:=true", "-p", "trajectory.allow_steps:=true",
+                                 "-p", f"controller:={controller}"],
                                 env=env, stdout=clog, stderr=subprocess.STDOUT)
         plant = subprocess.Popen([exe("drillarm_plant", "plant_node"), "--ros-args",
                                   "-p", f"scenario:={scenario}", "-p", f"duration_s:={duration}",

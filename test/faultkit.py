@@ -145,7 +145,9 @@ class Run:
 
     def start_controller(self, key: str = "controller", remaps: Sequence[str] = (),
                          **params: Any) -> rosgraph.NodeProcess:
-        p = {"scenario": self.scenario, "controller": self.controller, "clock_mode": self.mode,
+        from drillarm_bringup.launcher import scenario_controller_params
+
+        p = {**scenario_controller_params(self.scenario), "controller": self.controller, "clock_mode": self.mode,
              "wait_for_subscribers": 1, **params}  # the recorder
         return self._start(key, "drillarm_control", "controller_node", p, remaps)
 

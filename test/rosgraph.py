@@ -360,6 +360,17 @@ class Graph:
             self._traj_pub.publish(m)
         self.spin_for(0.05)
 
+    def call(self, srv_type, name: str, request, timeout_s: float = 30.0):
+        """Call a service of another node and return its response (AssertionError on a timeout)."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            assert self.spin_until(client.service_is_ready, timeout_s), f"service {name} not available"
+            fut = client.call_async(request)
+            assert self.spin_until(fut.done, timeout_s), f"service {name}: no response"
+            return fut.result()
+        finally:
+            self.node.destroy_client(client)
+
     def set_parameters(self, node_name: str, values: Mapping[str, object], timeout_s: float = 30.0) -> list:
         """SetParameters on ``node_name``; returns the SetParametersResult list (successful, reason)."""
         from rclpy.parameter import Parameter

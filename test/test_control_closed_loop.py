@@ -9,12 +9,10 @@ import numpy as np
 import pytest
 from drillarm_control.base import DivergenceMonitor
 from drillarm_control.model import build_model
-from drillarm_control.reference import ReferenceTable
 from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.simulate import (
     DIVERGENCE_MARGIN,
     axis_status,
-    contract_reference,
     hold_windows,
     main,
     simulate,
@@ -244,22 +242,6 @@ def test_offline_loop_is_deterministic():
     b = simulate("step_pitch", "pltv_mpc", duration_s=0.6)
     ta, tb = a.axes["pitch"], b.axes["pitch"]
     assert np.array_equal(ta.u, tb.u) and np.array_equal(ta.y, tb.y) and np.array_equal(ta.z, tb.z)
-
-
-def test_contract_reference_evaluation_gives_the_same_loop():
-    a = simulate("step_slew", "pltv_mpc", duration_s=0.5)
-    b = simulate("step_slew", "pltv_mpc", duration_s=0.5, contract_reference_eval=True)
-    assert np.array_equal(a.axes["slew"].u, b.axes["slew"].u)
-
-
-@pytest.mark.parametrize("name", ["paper_slew", "paper_pitch"])
-def test_reference_table_equals_per_step_contract(name):
-    sc = load_scenario(name)
-    axis = _axis(name)
-    n, preview, period_ns = 40000, 10, 1_000_000
-    tab = ReferenceTable(sc.axes[axis], period_ns, n, preview)
-    for k in range(0, n, 7):
-        assert np.array_equal(tab.at(k), contract_reference(sc.axes[axis], k, period_ns, preview))
 
 
 def test_cli_prints_metrics(capsys):

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.timeout(600)
 CONTROLLER_BAD = [({"slew.mpc.Nc": 50}, "Nc must be <= Np"), ({"pitch.mpc.Q": -1.0}, "weight Q"),
                   ({"rate_hz": 0.0}, "rate_hz"), ({"slew.eso.w0": 0.0}, "w0"),
                   ({"slew.mpc.Np": "ten"}, "Np"), ({"stale_timeout_s": -1.0}, "stale_timeout_s"),
-                  ({"controller": "pid"}, "run time"), ({"scenario": "paper_pitch"}, "read-only")]
+                  ({"controller": "pid"}, "run time"), ({"axes": ["pitch"]}, "read-only")]
 PLANT_BAD = [({"watchdog_timeout_s": 0.0}, "watchdog_timeout_s"),
              ({"watchdog_timeout_s": -1.0}, "watchdog_timeout_s"),
              ({"lockstep_timeout_s": math.nan}, "lockstep_timeout_s"),

@@ -629,10 +629,14 @@ class ControllerNode(Node):
             if len(set(joints)) != len(joints):
                 raise ValueError(f"duplicate joint names {list(joints)}")
         except ValueError as exc:
-            self._report([(tuple(self.axes), f"malformed trajectory: {exc}")])
+            self.refs.refuse(tuple(self.axes), f"malformed trajectory: {exc}")
+            self._report(self.refs.take_refusals())
             return
         if stamp_ns != 0 and self._origin_ns is None:
             self._early_trajectories.append(msg)   # real time: the stamp means nothing before the origin
+            self._got_trajectory.update(j for j in joints if j in self.ax)
+            if not self._subscribed and self._ready_to_subscribe():
+                self._make_subscriptions()
             return
         start = None if stamp_ns == 0 else stamp_ns - self._origin_ns
         trajs = {}

@@ -50,15 +50,15 @@ class MotionSettings:
     """Motion limits and in-position tolerance of one axis: the parameters ``<axis>.motion.<field>``."""
 
     max_velocity: float = setting(0.2, "speed limit of trajectories and goals (default: SPEED_MARGIN x the "
-                                  "no-load speed at full current)", unit="rad/s | m/s", range=(1e-6, 10.0),
+                                  "no-load speed at full current)", unit="rad/s (slew), m/s (pitch)", range=(1e-6, 10.0),
                                   read_only=False)
     max_acceleration: float = setting(0.4, "acceleration limit of trajectories and goals (default: the speed "
-                                      "limit in ACCEL_TIME_S)", unit="rad/s^2 | m/s^2", range=(1e-6, 100.0),
+                                      "limit in ACCEL_TIME_S)", unit="rad/s^2, m/s^2", range=(1e-6, 100.0),
                                       read_only=False)
     position_tolerance: float = setting(1e-3, "in position: the measured position within this of the last "
                                         "point once the trajectory has ended; also the largest mismatch "
                                         "between a trajectory's first point and the reference that is not a "
-                                        "step", unit="rad | m", range=(1e-7, 1.0), read_only=False)
+                                        "step", unit="rad, m", range=(1e-7, 1.0), read_only=False)
     settle_time_s: float = setting(0.1, "in position only after the error stayed within the tolerance this "
                                    "long", unit="s", range=(0.0, 60.0), read_only=False)
 

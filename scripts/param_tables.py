@@ -1,0 +1,51 @@
+"""The README's parameter tables, generated from the schema dataclasses (drillarm_msgs_py.schema).
+
+``python scripts/param_tables.py`` prints them; ``--write`` puts them into README.md between the
+``param-tables`` markers. test/test_param_tables.py fails when the README is not current.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+from drillarm_control.axis_reference import TrajectoryOptions
+from drillarm_control.motion import MotionSettings, default_motion
+from drillarm_msgs_py.schema import markdown_table
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+BEGIN, END = "<!-- param-tables:begin -->", "<!-- param-tables:end -->"
+
+
+def tables() -> str:
+    parts = []
+    for axis in ("slew", "pitch"):
+        parts.append(f"`controller_node`, {axis} motion (defaults of this axis):\n\n"
+                     + markdown_table(MotionSettings, f"{axis}.motion.", default_motion(axis)))
+    parts.append("`controller_node`, trajectories (both axes):\n\n" + markdown_table(TrajectoryOptions, "trajectory."))
+    return "\n\n".join(parts)
+
+
+def current_readme(text: str) -> str:
+    """``text`` with the generated tables between the markers."""
+    block = f"{BEGIN}\n{tables()}\n{END}"
+    new, n = re.subn(re.escape(BEGIN) + r".*?" + re.escape(END), lambda _: block, text, flags=re.S)
+    if n != 1:
+        raise SystemExit(f"README.md must hold the markers {BEGIN} ... {END} exactly once")
+    return new
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--write", action="store_true", help="update README.md in place")
+    args = ap.parse_args(argv)
+    if args.write:
+        README.write_text(current_readme(README.read_text()))
+    else:
+        print(tables())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

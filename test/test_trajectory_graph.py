@@ -1,0 +1,266 @@
+"""The controller takes its targets from the graph (SPEC 4.6), over real DDS with real node processes.
+
+- bolt_pattern's five holes sent to a controller started without a scenario, one goal at a time,
+  each after the previous one is reported in position (lockstep and realtime);
+- every refusal case through the node: refused with its reason (log, status), the command
+  sequence unchanged (lockstep, bit for bit against the offline loop);
+- a trajectory replaced in the middle of a move: continuous reference, du within its limit;
+- motion disabled in the middle of a move: the reference stops within the axis's limits, a
+  trajectory sent then is refused with that reason.
+
+Margins come from the physics: the reference may change by at most v_max Ts per period (plus the
+rounding of LIMIT_SLACK); in position means |y - target| within the controller's position
+tolerance, judged here again on the true position with the sensor's resolution and noise added.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rosgraph
+from drillarm_bringup.launcher import scenario_controller_params
+from drillarm_control.motion import default_motion
+from drillarm_control.trajectory import LIMIT_SLACK
+from drillarm_msgs_py import conversions as cv
+from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.types import MESSAGE_TYPES
+from drillarm_plant.scenarios import load_scenario
+from drillarm_sim.simulate import simulate
+from faultkit import DU_MAX, MAX_MISS_SHARE
+
+pytestmark = pytest.mark.timeout(900)
+
+PERIOD_NS = 1_000_000
+S = 1_000_000_000
+RUNAWAY_BOUND = {"slew": 0.1, "pitch": 0.02}
+"""No runaway from a hole: a quarter of bolt_pattern's 0.4 rad slew move, a third of its 70 mm pitch move."""
+
+
+def _holes(name: str = "bolt_pattern") -> list[dict[str, float]]:
+    """The scenario's holes: each slew move's target with the pitch reference when it ends."""
+    sc = load_scenario(name)
+    slew, pitch = sc.axes["slew"], sc.axes["pitch"]
+    return [{"slew": m.to, "pitch": float(pitch.reference(m.t1)[0])} for m in slew.moves]
+
+
+def _status(msgs) -> list[tuple[int, str, dict[str, str]]]:
+    out = []
+    for arr in msgs:
+        for st in arr.status:
+            out.append((cv.stamp_to_ns(arr.header.stamp), st.level, cv.diagnostic_values(st)))
+    return out
+
+
+def _shortfall(diag, axes) -> str:
+    """Why a realtime run cannot be judged for tracking (SPEC 9.2): the controller's own deadline misses."""
+    worst = []
+    for a in axes:
+        st = rosgraph.diagnostic_statuses(diag, f"controller_node/{a}")
+        if not st:
+            return f"{a}: no controller diagnostics"
+        v = st[-1][2]
+        seen = int(v.get("steps", 0)) + int(v.get("skipped_samples", 0))
+        share = int(v.get("deadline_misses", 0)) / max(seen, 1)
+        if share > MAX_MISS_SHARE:
+            worst.append(f"{a} missed {100 * share:.0f} % of {seen} deadlines")
+    return ", ".join(worst) + ": this machine did not run the 1 kHz loop in real time" if worst else ""
+
+
+def readme_message():
+    """The message of the README's ``ros2 topic pub --once`` example, built from its YAML as the CLI does
+    (the topic and the type from the same line)."""
+    import importlib
+    import re
+
+    import yaml
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    m = re.search(r'^ros2 topic pub --once (\S+) (\S+) "(.*)"$', text, flags=re.M)
+    assert m, "README has no ros2 topic pub example"
+    topic, type_name, body = m.groups()
+    assert topic == topics.TRAJECTORY
+
+    def build(type_name: str, values: dict):
+        pkg, _, name = type_name.split("/")
+        msg = getattr(importlib.import_module(f"{pkg}.msg"), name)()
+        types = msg.get_fields_and_field_types()
+        for key, v in values.items():
+            t = types[key]
+            if t.startswith("sequence<") and "/" in t:
+                inner = t[len("sequence<"):-1]
+                inner = inner if inner.count("/") == 2 else inner.replace("/", "/msg/")
+                setattr(msg, key, [build(inner, x) for x in v])
+            elif isinstance(v, dict):
+                inner = t if t.count("/") == 2 else t.replace("/", "/msg/")
+                setattr(msg, key, build(inner, v))
+            else:
+                setattr(msg, key, v)
+        return msg
+    return build(type_name, yaml.safe_load(body))
+
+
+def _goal(positions: dict[str, float]):
+    joints = list(positions)
+    return cv.trajectory_msg(0, joints, [(0, tuple(positions[j] for j in joints), None, None)])
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
+    sc = load_scenario("bolt_pattern")
+    sp = sc.sensor_params()
+    axes = ("slew", "pitch")
+    status = {a: graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
+              for a in axes}
+    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP) for a in axes}
+    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+    ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
+    assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180, alive=[ctrl]), ctrl.output()
+    plant = start_node("drillarm_plant", "plant_node",
+                       {"scenario": "bolt_pattern", "clock_mode": mode, "duration_s": 200.0,
+                        "play_reference": False, "wait_for_subscribers": 1, "wait_for_truth_subscribers": 1,
+                        "lockstep_timeout_s": 30.0})
+    assert graph.spin_until(lambda: all(len(truth[a]) > 200 for a in axes), 300, alive=[ctrl, plant]), \
+        plant.output()
+    tol = {a: default_motion(a).position_tolerance for a in axes}   # (not set: the default)
+    # the sensor's own error on top of the tolerance: resolution (one count) plus 5 sigma of noise
+    sensor_err = {"slew": 2 * math.pi / 2 ** sp.encoder_bits + 5 * sp.encoder_noise_rad,
+                  "pitch": sp.displacement_resolution_m + 5 * sp.displacement_noise_m}
+    figures = []
+    first = readme_message()   # the README's one-message example first, then the holes
+    goals = [dict(zip(first.joint_names, first.points[0].positions, strict=True)), *_holes()]
+    for i, hole in enumerate(goals):
+        n_status = {a: len(status[a]) for a in axes}
+        t_sent = max(cv.stamp_to_ns(truth["slew"][-1].header.stamp), 0)
+        graph.send_trajectory(first if i == 0 else _goal(hole), alive=[ctrl, plant])
+
+        def arrived(i=i):
+            for a in axes:
+                new = _status(status[a][n_status[a]:])
+                if not any(int(v["accepted"]) == i + 1 and v["in_position"] == "True" for _, _, v in new):
+                    return False
+            return True
+        if not graph.spin_until(arrived, 120, alive=[ctrl, plant]):
+            short = _shortfall(diag, axes) if mode == "realtime" else ""
+            for a in axes:   # safety whatever the machine: no runaway from the hole
+                y = cv.named_vector_values(truth[a][-1])["position"]
+                assert abs(y - hole[a]) <= RUNAWAY_BOUND[a], (a, y, hole[a])
+            if short:
+                pytest.skip(f"goal {i} not reported in position: {short}")
+            raise AssertionError((hole, {a: _status(status[a][-3:]) for a in axes}, ctrl.output()[-3000:]))
+        t_in = max(next(ns for ns, _, v in _status(status[a][n_status[a]:])
+                        if int(v["accepted"]) == i + 1 and v["in_position"] == "True") for a in axes)
+        row = {"hole": i, "time_s": (t_in - t_sent) / S}
+        for a in axes:
+            y = cv.named_vector_values(truth[a][-1])["position"]
+            row[f"{a}_error"] = y - hole[a]
+            # judged on the true position: within the tolerance plus what the sensor adds
+            assert abs(y - hole[a]) <= tol[a] + sensor_err[a], (i, a, y, hole[a])
+            assert not any("refused" in v["last_refusal"] for _, _, v in _status(status[a]) if v["last_refusal"])
+        figures.append(row)
+    print(f"\n{mode}: time to each goal (README example = 0, then holes 1-5; sent -> in position, plant "
+          "time) and the true error then:")
+    for r in figures:
+        print(f"  goal {r['hole']}: {r['time_s']:.3f} s, slew {r['slew_error']:+.2e} rad, "
+              f"pitch {r['pitch_error']:+.2e} m")
+    # every move within the speed limit the goals were planned for: each hole is at least the
+    # quintic's minimum time away (1.875 d / v_max)
+    v_max = {a: default_motion(a).max_velocity for a in axes}
+    prev = {"slew": sc.axes["slew"].initial, "pitch": sc.axes["pitch"].initial}
+    for r, hole in zip(figures, goals, strict=True):
+        t_min = max(1.875 * abs(hole[a] - prev[a]) / v_max[a] for a in axes)
+        assert r["time_s"] >= t_min * (1 - 1e-6), (r, t_min)
+        prev = hole
+    last = rosgraph.diagnostic_statuses(diag, "controller_node/slew")[-1][2]
+    assert last["trajectory.accepted"] == str(len(figures))
+
+
+def _traj(joints, points, stamp_ns=0):
+    return cv.trajectory_msg(stamp_ns, joints, points)
+
+
+def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
+    """paper_slew in lockstep. Bad trajectories during the first hold are refused with their reasons
+    and change nothing (commands bit for bit those of the offline loop); a good one replaces the move
+    in its middle (continuous reference, du within the limit); motion disabled mid-move stops the
+    reference within the limits and a trajectory sent then is refused."""
+    a = "slew"
+    sc = load_scenario("paper_slew")
+    lim = default_motion(a)
+    status = graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
+    cmd = graph.collect(topics.valve_current(a), MESSAGE_TYPES["valve_current"], qos.LOOP)
+    refs = graph.collect(topics.reference(a), MESSAGE_TYPES["reference"], qos.LOOP)
+    sens = graph.collect(topics.sensor(a), MESSAGE_TYPES["sensor"], qos.LOOP)
+    ctrl = start_node("drillarm_control", "controller_node",
+                      {**scenario_controller_params("paper_slew"), "controller": "pltv_mpc"})
+    assert graph.wait_for_publishers([topics.valve_current(a)], 1, 180, alive=[ctrl]), ctrl.output()
+    duration = 7.0
+    plant = start_node("drillarm_plant", "plant_node",
+                       {"scenario": "paper_slew", "duration_s": duration, "exit_at_end": True,
+                        "wait_for_subscribers": 2, "lockstep_timeout_s": 30.0})
+    now_ns = lambda: cv.stamp_to_ns(sens[-1].header.stamp) if sens else 0  # noqa: E731
+
+    def at(t_s: float) -> None:
+        assert graph.spin_until(lambda: now_ns() >= t_s * S, 300, alive=[ctrl, plant]), plant.output()
+
+    y0 = sc.axes[a].initial
+    bad = [  # (message, reason in the refusal)
+        (_traj(["slew"], [(S, (math.nan,), None, None)]), "non-finite"),
+        (_traj(["roll"], [(S, (0.3,), None, None)]), "unknown joint"),
+        (_traj(["slew", "slew"], [(S, (0.3, 0.3), None, None)]), "duplicate joint"),
+        (_traj(["slew"], [(S, (0.3,), None, None), (S // 2, (0.31,), None, None)]), "does not increase"),
+        (_traj(["slew"], [(2 * S, (2.5,), None, None)]), "outside the axis limits"),
+        (_traj(["slew"], [(S, (y0 + 1.0,), None, None)]), "speed"),
+        (_traj(["slew"], [(S // 2, (y0 + 0.02,), (0.0,), None), (S, (y0,), (0.0,), None)]), "acceleration"),
+        (_traj(["slew"], [(S, (y0 + 0.01,), None, None)], stamp_ns=PERIOD_NS), "in the past"),
+        (_traj(["slew"], [(S, (y0, 0.1), None, None)]), "positions for 1 joint"),
+    ]
+    at(0.3)
+    for msg, _ in bad:
+        graph.send_trajectory(msg, alive=[ctrl, plant])
+        at(now_ns() * 1e-9 + 0.05)
+    t_replace = 4.0
+    at(t_replace)
+    # replace the move (to 1.0 rad by 12 s) with one to 0.6 rad by 8 s from now on
+    graph.send_trajectory(_traj(["slew"], [(4 * S, (0.6,), (0.0,), (0.0,))]), alive=[ctrl, plant])
+    t_disable = 5.5
+    at(t_disable)
+    from std_srvs.srv import SetBool
+
+    res = graph.call(SetBool, "/controller_node/enable", SetBool.Request(data=False))
+    assert res.success, res.message
+    at(t_disable + 0.3)
+    graph.send_trajectory(_goal({"slew": 0.9}), alive=[ctrl, plant])
+    assert graph.spin_until(lambda: not plant.running(), 300, alive=[ctrl]), plant.output()
+    graph.spin_for(0.5)
+    assert plant.returncode == 0
+
+    reasons = [v["last_refusal"] for _, _, v in _status(status)]
+    for _, why in bad:
+        assert any(why in r for r in reasons), (why, sorted(set(reasons)))
+        assert why in ctrl.output()
+    assert any("motion is disabled" in r for r in reasons), sorted(set(reasons))
+
+    n = int(round(duration * 1e3))
+    stamps = [cv.stamp_to_ns(m.header.stamp) for m in cmd[:n]]
+    assert stamps == [k * PERIOD_NS for k in range(n)]
+    u = np.array([cv.valve_current_value(m) for m in cmd[:n]])
+    r = np.array([cv.reference_values(m)[0] for m in refs[:n]])
+    # nothing of the refused trajectories was applied: bit for bit the offline loop up to the replacement
+    off = simulate("paper_slew", "pltv_mpc", duration_s=duration).axes[a]
+    k_rep = int(t_replace * 1e3)
+    assert np.array_equal(u[:k_rep], off.u[:k_rep])
+    assert not np.array_equal(u, off.u)   # the replacement took effect
+    # continuous reference: never faster than the speed limit between two samples
+    dr = np.abs(np.diff(r))
+    assert dr.max() <= lim.max_velocity * 1e-3 * (1 + LIMIT_SLACK) + 1e-12, dr.max()
+    assert np.max(np.abs(np.diff(u))) <= DU_MAX * (1 + 1e-9)
+    # disabled mid-move: the reference comes to rest within the acceleration limit and stays there
+    k_dis = int(t_disable * 1e3)
+    v = np.diff(r) / 1e-3
+    acc = np.diff(v[k_dis - 5:]) / 1e-3
+    # (a second difference is the acceleration somewhere in its window; + the rounding of r / Ts^2)
+    assert np.max(np.abs(acc)) <= lim.max_acceleration * (1 + LIMIT_SLACK) + 1e-6, np.max(np.abs(acc))
+    assert abs(v[-200:]).max() == 0.0 and np.ptp(r[-200:]) == 0.0
+    assert abs(v[k_dis - 2]) > 0.01   # it was moving when disabled
