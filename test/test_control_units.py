@@ -68,7 +68,7 @@ def test_friction_derivative_is_regularised_and_consistent():
         assert K.friction_slope(pv, v) == pytest.approx(num, rel=1e-4, abs=1e-3)
     # bounded at zero speed: T_s / eps + k_f
     fr = PlantParams().pitch.friction
-    assert K.friction_slope(pv, 0.0) == pytest.approx(fr.static / pv[K.F_EPS] + fr.viscous)
+    assert K.friction_slope(pv, 0.0) == pytest.approx(fr.static / pv[K.ModelSlot.F_EPS] + fr.viscous)
     # far from zero it is the Stribeck law
     v = 0.05
     stribeck = fr.coulomb + (fr.static - fr.coulomb) * math.exp(-v / fr.v_stribeck) + fr.viscous * v

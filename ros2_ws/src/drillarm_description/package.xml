@@ -3,9 +3,11 @@
 <package format="3">
   <name>drillarm_description</name>
   <version>0.1.0</version>
-  <description>Nominal drill-arm machine data (typed plant parameters, SPEC 1) shared by the plant simulator and the controller model.</description>
+  <description>Nominal drill-arm machine data (typed plant parameters, SPEC 1) shared by the plant simulator and the controller model, and the named slot layouts of their numba kernels' parameter vectors.</description>
   <maintainer email="maintainers@drillarm.org">drillarm maintainers</maintainer>
   <license>Apache-2.0</license>
+
+  <exec_depend>python3-numpy</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

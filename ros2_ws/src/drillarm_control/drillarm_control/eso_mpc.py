@@ -66,7 +66,7 @@ class EsoMpcController:
         self.preview = mpc.params.Np
         self.sp = standstill
         # the hold re-centres on slips with the friction model's breakaway force (0 when off)
-        stiction = float(model.pv[K.F_S]) if friction.mode != "off" else 0.0
+        stiction = float(model.pv[K.ModelSlot.F_S]) if friction.mode != "off" else 0.0
         self.supervisor = StandstillSupervisor(standstill, model, stiction, ts)
         self.max_dropouts = int(max_dropouts)
         self.du_max = mpc.params.du_max

@@ -4,25 +4,74 @@ Small dense linear algebra written as loops: for 3x3 .. 6x6 matrices this is far
 than numpy calls, and it keeps one control step well under 100 us (brief, speed).
 Every kernel is deterministic (no threading, fixed operation order).
 
-The model parameter vector ``pv`` is built by :mod:`drillarm_control.model`; the index
-constants below are its layout.
+The model parameter vector ``pv`` is built by :mod:`drillarm_control.model`; its layout is
+:data:`SlewModelSlot` or :data:`PitchModelSlot` (the shared slots: :data:`ModelSlot`).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+from drillarm_description.slots import SlotLayout
 from numba import njit
 
-# --- layout of the model parameter vector pv (see model.py) ------------------------------
-KIND = 0          # 0 slew, 1 pitch
-# slew
-S_A1, S_A2, S_BQ, S_PS, S_DM = 1, 2, 3, 4, 5
-# pitch
-P_BETA, P_A1, P_A2, P_V10, P_V20, P_L, P_M, P_BC, P_CIC, P_G, P_PS, P_P0 = range(1, 13)
-# friction (both): T_f(w) on the friction shaft, w = F_N * v_output
-F_C, F_S, F_VF, F_ALPHA, F_KF, F_EPS, F_N, F_INVJ, F_LEAK = range(20, 29)
+# --- layout of the model parameter vector pv (built by model.build_model) -----------------
+# One definition per section; each model's layout is its head, its own section and the shared
+# friction section, so the kernels that serve both models (friction, the kind switch) read
+# the same index in either vector.
 PV_SIZE = 32
+"""Length of a model parameter vector (the slots a model's layout does not name stay 0)."""
+SLEW_KIND = 0.0
+"""Value of the ``KIND`` slot in a slew model vector."""
+PITCH_KIND = 1.0
+"""Value of the ``KIND`` slot in a pitch model vector."""
+
+_HEAD = (0, (
+    ("KIND", "model kind: SLEW_KIND (0) or PITCH_KIND (1)"),
+))
+_SLEW = (1, (
+    ("A1", "a_1 = (D_m^2 + C_im B_t) / (J_t V), 1/s^2, V = V_mt / (4 beta_e) (SPEC 3)"),
+    ("A2", "a_2 = C_im / V + B_t / J_t, 1/s (SPEC 3)"),
+    ("BQ", "D_m k_v c_d w_v / (sqrt(rho) n J_t V): b_m = BQ sqrt(p_s - sgn(u) p_L), "
+           "rad/(s^3 A sqrt(Pa)) (SPEC 3)"),
+    ("PS", "p_s, supply pressure, Pa (SPEC 1)"),
+    ("DM", "D_m, motor displacement, m^3/rad (SPEC 2.3)"),
+))
+_PITCH = (1, (
+    ("BETA", "beta_e, effective bulk modulus, Pa (SPEC 2.4)"),
+    ("A1", "A_1, piston area, m^2 (SPEC 2.4)"),
+    ("A2", "A_2, annulus area, m^2 (SPEC 2.4)"),
+    ("V10", "V_10, chamber-1 volume at y = 0, m^3 (SPEC 2.4)"),
+    ("V20", "V_20, chamber-2 volume at y = L, m^3 (SPEC 2.4)"),
+    ("L", "L, stroke, m (SPEC 2.4)"),
+    ("M", "m_c, moving mass, kg (SPEC 2.4)"),
+    ("BC", "B_c, viscous damping, N s/m (SPEC 2.4)"),
+    ("CIC", "C_ic, internal leakage coefficient, m^3/(s Pa) (SPEC 2.4)"),
+    ("G", "g = c_d w_v k_v sqrt(2/rho), m^3/(s A sqrt(Pa)) (SPEC 3)"),
+    ("PS", "p_s, supply pressure, Pa (SPEC 2.1)"),
+    ("P0", "p_0, tank pressure, Pa (SPEC 2.1)"),
+))
+_FRICTION = (20, (
+    ("F_C", "T_c or F_c, Coulomb friction on the friction shaft (motor shaft, piston), N m or N (SPEC 2.2)"),
+    ("F_S", "T_s or F_s, static friction, N m or N (SPEC 2.2)"),
+    ("F_VF", "v_f, Stribeck velocity on the friction shaft, rad/s or m/s (SPEC 2.2)"),
+    ("F_ALPHA", "alpha_f, Stribeck exponent, 1 (SPEC 2.2)"),
+    ("F_KF", "k_f, viscous friction, N m s/rad or N s/m (SPEC 2.2)"),
+    ("F_EPS", "eps, velocity of the regularisation sgn(w) -> tanh(w / eps) on the friction shaft, "
+              "rad/s or m/s (SPEC 3)"),
+    ("F_N", "friction-shaft speed per output speed: n (slew), 1 (pitch)"),
+    ("F_INVJ", "1 / J_t in 1/(kg m^2) (slew) or 1 / m_c in 1/kg (pitch) (SPEC 3, f_fric)"),
+    ("F_LEAK", "C_im / (n J_t V) in 1/(s kg m^2) (slew), 0 (pitch) (SPEC 3, f_fric)"),
+))
+
+SlewModelSlot = SlotLayout.define("SlewModelSlot", (_HEAD, _SLEW, _FRICTION), size=PV_SIZE, module=__name__,
+                                  summary="Model parameter vector ``pv`` of the slew axis (SPEC 3).")
+PitchModelSlot = SlotLayout.define("PitchModelSlot", (_HEAD, _PITCH, _FRICTION), size=PV_SIZE,
+                                   module=__name__,
+                                   summary="Model parameter vector ``pv`` of the pitch axis (SPEC 3).")
+ModelSlot = SlotLayout.define("ModelSlot", (_HEAD, _FRICTION), size=PV_SIZE, module=__name__,
+                              summary="The slots every model vector has, at the same index: read by the "
+                                      "kernels that serve both models.")
 
 
 @njit(cache=True)
@@ -88,24 +137,26 @@ def zoh(ac, bc, ts):
 @njit(cache=True)
 def friction_value(pv, w):
     """T_f(w) = [T_c + (T_s - T_c) exp(-(|w|/v_f)^alpha)] tanh(w/eps) + k_f w (shaft units)."""
-    g = pv[F_C] + (pv[F_S] - pv[F_C]) * math.exp(-(abs(w) / pv[F_VF]) ** pv[F_ALPHA])
-    return g * math.tanh(w / pv[F_EPS]) + pv[F_KF] * w
+    g = pv[ModelSlot.F_C] + (pv[ModelSlot.F_S] - pv[ModelSlot.F_C]) * math.exp(
+        -(abs(w) / pv[ModelSlot.F_VF]) ** pv[ModelSlot.F_ALPHA])
+    return g * math.tanh(w / pv[ModelSlot.F_EPS]) + pv[ModelSlot.F_KF] * w
 
 
 @njit(cache=True)
 def friction_slope(pv, w):
     """dT_f/dw of the regularised law (bounded: T_s / eps + k_f at w = 0)."""
     aw = abs(w)
-    r = aw / pv[F_VF]
-    ex = math.exp(-r ** pv[F_ALPHA])
-    g = pv[F_C] + (pv[F_S] - pv[F_C]) * ex
-    th = math.tanh(w / pv[F_EPS])
+    r = aw / pv[ModelSlot.F_VF]
+    ex = math.exp(-r ** pv[ModelSlot.F_ALPHA])
+    g = pv[ModelSlot.F_C] + (pv[ModelSlot.F_S] - pv[ModelSlot.F_C]) * ex
+    th = math.tanh(w / pv[ModelSlot.F_EPS])
     if aw > 0.0:
-        dg = -(pv[F_S] - pv[F_C]) * ex * pv[F_ALPHA] * r ** (pv[F_ALPHA] - 1.0) / pv[F_VF]
+        dg = (-(pv[ModelSlot.F_S] - pv[ModelSlot.F_C]) * ex * pv[ModelSlot.F_ALPHA]
+              * r ** (pv[ModelSlot.F_ALPHA] - 1.0) / pv[ModelSlot.F_VF])
         dg_th = dg * abs(th)       # dg/dw * tanh = (dg/d|w|) sgn(w) tanh = dg/d|w| |tanh|
     else:
         dg_th = 0.0
-    return dg_th + g * (1.0 - th * th) / pv[F_EPS] + pv[F_KF]
+    return dg_th + g * (1.0 - th * th) / pv[ModelSlot.F_EPS] + pv[ModelSlot.F_KF]
 
 
 @njit(cache=True)
@@ -115,49 +166,52 @@ def friction_accel_term(pv, v, a):
     slew:  -(C_im/(n J_t V)) T_f(n v) - T_f'(n v) a / J_t   (F_LEAK = C_im/(n J_t V), F_N = n)
     pitch: -F_f'(v) a / m_c                                  (F_LEAK = 0, F_N = 1)
     """
-    w = pv[F_N] * v
-    out = -pv[F_INVJ] * friction_slope(pv, w) * a
-    if pv[F_LEAK] != 0.0:
-        out -= pv[F_LEAK] * friction_value(pv, w)
+    w = pv[ModelSlot.F_N] * v
+    out = -pv[ModelSlot.F_INVJ] * friction_slope(pv, w) * a
+    if pv[ModelSlot.F_LEAK] != 0.0:
+        out -= pv[ModelSlot.F_LEAK] * friction_value(pv, w)
     return out
 
 
 # --- controller-side model (SPEC 3) --------------------------------------------------------
 @njit(cache=True)
 def _pitch_volumes(pv, y):
-    yc = min(max(y, 0.0), pv[P_L])
-    return pv[P_V10] + pv[P_A1] * yc, pv[P_V20] + pv[P_A2] * (pv[P_L] - yc)
+    yc = min(max(y, 0.0), pv[PitchModelSlot.L])
+    return (pv[PitchModelSlot.V10] + pv[PitchModelSlot.A1] * yc,
+            pv[PitchModelSlot.V20] + pv[PitchModelSlot.A2] * (pv[PitchModelSlot.L] - yc))
 
 
 @njit(cache=True)
 def model_a1(pv, y):
     """a_1 (slew, constant) or a_c1(y) (pitch), 1/s^2."""
-    if pv[KIND] == 0.0:
-        return pv[S_A1]
+    if pv[ModelSlot.KIND] == SLEW_KIND:
+        return pv[SlewModelSlot.A1]
     v1, v2 = _pitch_volumes(pv, y)
-    return pv[P_BETA] * (pv[P_A1] ** 2 / v1 + pv[P_A2] ** 2 / v2) / pv[P_M]
+    return (pv[PitchModelSlot.BETA] * (pv[PitchModelSlot.A1] ** 2 / v1 + pv[PitchModelSlot.A2] ** 2 / v2)
+            / pv[PitchModelSlot.M])
 
 
 @njit(cache=True)
 def model_a2(pv):
     """a_2 (slew) or a_c2 = B_c / m_c (pitch), 1/s."""
-    if pv[KIND] == 0.0:
-        return pv[S_A2]
-    return pv[P_BC] / pv[P_M]
+    if pv[ModelSlot.KIND] == SLEW_KIND:
+        return pv[SlewModelSlot.A2]
+    return pv[PitchModelSlot.BC] / pv[PitchModelSlot.M]
 
 
 @njit(cache=True)
 def _b_signed(pv, y, p1, p2, s):
-    if pv[KIND] == 0.0:
-        return pv[S_BQ] * math.sqrt(max(pv[S_PS] - s * (p1 - p2), 0.0))
+    if pv[ModelSlot.KIND] == SLEW_KIND:
+        return pv[SlewModelSlot.BQ] * math.sqrt(max(pv[SlewModelSlot.PS] - s * (p1 - p2), 0.0))
     v1, v2 = _pitch_volumes(pv, y)
     if s > 0.0:
-        r1 = math.sqrt(max(pv[P_PS] - p1, 0.0))
-        r2 = math.sqrt(max(p2 - pv[P_P0], 0.0))
+        r1 = math.sqrt(max(pv[PitchModelSlot.PS] - p1, 0.0))
+        r2 = math.sqrt(max(p2 - pv[PitchModelSlot.P0], 0.0))
     else:
-        r1 = math.sqrt(max(p1 - pv[P_P0], 0.0))
-        r2 = math.sqrt(max(pv[P_PS] - p2, 0.0))
-    return pv[P_BETA] * pv[P_G] * (pv[P_A1] * r1 / v1 + pv[P_A2] * r2 / v2) / pv[P_M]
+        r1 = math.sqrt(max(p1 - pv[PitchModelSlot.P0], 0.0))
+        r2 = math.sqrt(max(pv[PitchModelSlot.PS] - p2, 0.0))
+    return (pv[PitchModelSlot.BETA] * pv[PitchModelSlot.G]
+            * (pv[PitchModelSlot.A1] * r1 / v1 + pv[PitchModelSlot.A2] * r2 / v2) / pv[PitchModelSlot.M])
 
 
 @njit(cache=True)
@@ -177,10 +231,11 @@ def model_b(pv, y, p1, p2, u):
 @njit(cache=True)
 def model_xi(pv, y, p1, p2):
     """Known pressure term of x3': pitch leakage -beta C_ic (A1/V1 + A2/V2)(p1 - p2)/m_c; slew 0."""
-    if pv[KIND] == 0.0:
+    if pv[ModelSlot.KIND] == SLEW_KIND:
         return 0.0
     v1, v2 = _pitch_volumes(pv, y)
-    return -pv[P_BETA] * pv[P_CIC] * (pv[P_A1] / v1 + pv[P_A2] / v2) * (p1 - p2) / pv[P_M]
+    return (-pv[PitchModelSlot.BETA] * pv[PitchModelSlot.CIC]
+            * (pv[PitchModelSlot.A1] / v1 + pv[PitchModelSlot.A2] / v2) * (p1 - p2) / pv[PitchModelSlot.M])
 
 
 @njit(cache=True)
@@ -192,8 +247,8 @@ def stuck_disturbance(pv, p1, p2):
     d = 0. Slew: the model folds the leakage into the load term, so with the hydraulic
     torque D_m p_L standing in for the load, d = -(C_im / (n J_t V)) D_m p_L.
     """
-    if pv[KIND] == 0.0:
-        return -pv[F_LEAK] * pv[S_DM] * (p1 - p2)
+    if pv[ModelSlot.KIND] == SLEW_KIND:
+        return -pv[ModelSlot.F_LEAK] * pv[SlewModelSlot.DM] * (p1 - p2)
     return 0.0
 
 

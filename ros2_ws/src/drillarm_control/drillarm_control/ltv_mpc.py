@@ -15,7 +15,8 @@ Every period, at the ESO state x0 = [z1, z2, z3] and the last input u(k-1):
    + rho eps^2, with y in rad or m and u, du in **mA** (the paper's scale, SPEC 4.2);
 6. constraints |u_i| <= u_lim, |du_i| <= du_max, y_min - eps <= y_i <= y_max + eps, eps >= 0.
 
-The QP is filled in OSQP's sparse form (fixed pattern); the solver backend
+The QP is filled in OSQP's sparse form (fixed pattern: :class:`QPLayout`, one definition of the
+variables, rows, CSC order and workspace that the pattern and :func:`build_qp` share); the solver backend
 (:mod:`drillarm_control.qp_backends`, setting ``mpc.solver``) takes it in its own form:
 DAQP as dense H, f, A with the du and slack bounds as simple bounds, set up once and
 hot-started from the previous working set; OSQP set up once with only the numeric values
@@ -34,6 +35,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_description.slots import SlotLayout
 from numba import njit
 
 from . import kernels as K
@@ -111,88 +113,219 @@ class MPCParams:
         return self
 
 
-def _patterns(np_: int, nc: int):
-    """CSC patterns (row indices, column pointers) of P (upper) and A."""
+# --- QP layout (SPEC 4.2) --------------------------------------------------------------------
+# One definition of the variables, the constraint rows, the CSC order of P and A and the
+# workspace: _qp_dims, _work_offsets, _fill_p and _fill_a. QPLayout (Python: the solver's
+# pattern, the views of the workspace) and build_qp (numba: the numbers every period) both
+# call them, so the pattern and the values cannot go out of step.
+
+@njit(cache=True)
+def _qp_dims(np_, nc):
+    """(n, m, n_px, n_ax, r_du, r_u, r_yhi, r_ylo, r_slack) of the QP with horizons Np, Nc.
+
+    Variables: du_0 .. du_{Nc-1} (mA) at 0 .. Nc-1, the slack s (mrad or mm) at Nc; n = Nc + 1.
+    Rows of A, m in all: [r_du, r_du + Nc) |du_j| <= du_max; [r_u, r_u + Nc) |u_j| <= u_max;
+    [r_yhi, r_yhi + Np) y_{i+1} <= y_max + eps; [r_ylo, r_ylo + Np) y_{i+1} >= y_min - eps;
+    r_slack: s >= 0. n_px, n_ax: nonzeros of P (upper triangle) and of A.
+    """
     n = nc + 1
-    # P: dense upper triangle of the dU block + the slack diagonal
-    p_rows, p_ptr = [], [0]
-    for col in range(nc):
-        p_rows.extend(range(col + 1))
-        p_ptr.append(len(p_rows))
-    p_rows.append(nc)
-    p_ptr.append(len(p_rows))
-    # A rows: [0, nc) du bounds; [nc, 2nc) u bounds; [2nc, 2nc+np) y upper;
-    # [2nc+np, 2nc+2np) y lower; last eps >= 0
-    a_rows, a_ptr = [], [0]
+    r_du = 0
+    r_u = r_du + nc
+    r_yhi = r_u + nc
+    r_ylo = r_yhi + np_
+    r_slack = r_ylo + np_
+    m = r_slack + 1
+    n_px = nc * (nc + 1) // 2 + 1
+    n_ax = 0
     for j in range(nc):
-        a_rows.append(j)
-        a_rows.extend(nc + m for m in range(j, nc))
-        a_rows.extend(2 * nc + i for i in range(j, np_))
-        a_rows.extend(2 * nc + np_ + i for i in range(j, np_))
-        a_ptr.append(len(a_rows))
-    a_rows.extend(2 * nc + i for i in range(np_))
-    a_rows.extend(2 * nc + np_ + i for i in range(np_))
-    a_rows.append(2 * nc + 2 * np_)
-    a_ptr.append(len(a_rows))
-    m_rows = 2 * nc + 2 * np_ + 1
-    return (np.array(p_rows, dtype=np.int64), np.array(p_ptr, dtype=np.int64),
-            np.array(a_rows, dtype=np.int64), np.array(a_ptr, dtype=np.int64), n, m_rows)
+        n_ax += 1 + (nc - j) + 2 * (np_ - j)
+    n_ax += 2 * np_ + 1
+    return n, m, n_px, n_ax, r_du, r_u, r_yhi, r_ylo, r_slack
 
 
-# layout of the constant settings vector passed to build_qp (one array: few numba arguments)
-C_NP, C_NC, C_Q, C_R, C_S, C_RHO, C_ULIM, C_DULIM, C_YMIN, C_YMAX, C_FRIC, C_TS, C_NSUB = range(13)
+@njit(cache=True)
+def _work_offsets(np_, nc):
+    """Starts of the workspace segments px, q, ax, l, u, yfree, srsp, then the workspace size.
+
+    px, q, ax, l, u: the QP in OSQP's form (u right after l: :func:`check_qp`); yfree: free output
+    response (u held at u(k-1)), rad or m; srsp: output step response per mA, rad/mA or m/mA
+    (both over Np samples).
+    """
+    n, m, n_px, n_ax, _, _, _, _, _ = _qp_dims(np_, nc)
+    o_px = 0
+    o_q = o_px + n_px
+    o_ax = o_q + n
+    o_l = o_ax + n_ax
+    o_u = o_l + m
+    o_yfree = o_u + m
+    o_srsp = o_yfree + np_
+    size = o_srsp + np_
+    return o_px, o_q, o_ax, o_l, o_u, o_yfree, o_srsp, size
 
 
-def work_layout(np_: int, nc: int, n_px: int, n_ax: int) -> dict[str, slice]:
-    """Slices of the one workspace array that build_qp fills (contiguous views for OSQP)."""
-    n, m = nc + 1, 2 * nc + 2 * np_ + 1
-    sizes = (("px", n_px), ("q", n), ("ax", n_ax), ("l", m), ("u", m), ("yfree", np_), ("srsp", np_))
-    out, k = {}, 0
-    for name, size in sizes:
-        out[name] = slice(k, k + size)
-        k += size
-    out["size"] = slice(0, k)
-    return out
+@njit(cache=True)
+def _fill_p(np_, nc, srsp, q_w, r_w, s_w, rho, px, p_rows, p_ptr, with_pattern):
+    """Upper triangle of P in CSC order: values into ``px``; if ``with_pattern``, the pattern into
+    ``p_rows``/``p_ptr`` too (once, for :class:`QPLayout`; build_qp passes empty arrays).
+
+    dU block (dense, T[i, j] = srsp[i - j]): Q T'T + R I + S (sum of the u_i over i < Nc); slack
+    diagonal rho eps^2 with eps = _SLACK_SCALE s. Returns the number of nonzeros.
+    """
+    k = 0
+    for col in range(nc):
+        if with_pattern:
+            p_ptr[col] = k
+        for row in range(col + 1):
+            acc = 0.0
+            for i in range(col, np_):
+                acc += srsp[i - row] * srsp[i - col]
+            px[k] = q_w * acc + s_w * (nc - col) + (r_w if row == col else 0.0)
+            if with_pattern:
+                p_rows[k] = row
+            k += 1
+    px[k] = rho * _SLACK_SCALE * _SLACK_SCALE
+    if with_pattern:
+        p_ptr[nc] = k
+        p_rows[k] = nc
+        p_ptr[nc + 1] = k + 1
+    return k + 1
+
+
+@njit(cache=True)
+def _fill_a(np_, nc, srsp, ax, a_rows, a_ptr, with_pattern):
+    """A in CSC order (rows: :func:`_qp_dims`): values into ``ax``; if ``with_pattern``, the pattern
+    into ``a_rows``/``a_ptr`` too (as :func:`_fill_p`).
+
+    Column du_j: 1 in its du row, 1 in the u rows j .. Nc-1 (u_m = u(k-1) + sum_{j <= m} du_j),
+    srsp[i - j] in the y upper and y lower rows i >= j. Column s: -_SLACK_SCALE in the y upper
+    rows, +_SLACK_SCALE in the y lower rows, 1 in the slack row. Returns the number of nonzeros.
+    """
+    _, _, _, _, r_du, r_u, r_yhi, r_ylo, r_slack = _qp_dims(np_, nc)
+    k = 0
+    for j in range(nc):
+        if with_pattern:
+            a_ptr[j] = k
+        ax[k] = 1.0                  # du bound
+        if with_pattern:
+            a_rows[k] = r_du + j
+        k += 1
+        for mm in range(j, nc):      # u bounds
+            ax[k] = 1.0
+            if with_pattern:
+                a_rows[k] = r_u + mm
+            k += 1
+        for i in range(j, np_):      # y upper
+            ax[k] = srsp[i - j]
+            if with_pattern:
+                a_rows[k] = r_yhi + i
+            k += 1
+        for i in range(j, np_):      # y lower
+            ax[k] = srsp[i - j]
+            if with_pattern:
+                a_rows[k] = r_ylo + i
+            k += 1
+    if with_pattern:
+        a_ptr[nc] = k
+    for i in range(np_):
+        ax[k] = -_SLACK_SCALE
+        if with_pattern:
+            a_rows[k] = r_yhi + i
+        k += 1
+    for i in range(np_):
+        ax[k] = _SLACK_SCALE
+        if with_pattern:
+            a_rows[k] = r_ylo + i
+        k += 1
+    ax[k] = 1.0
+    if with_pattern:
+        a_rows[k] = r_slack
+        a_ptr[nc + 1] = k + 1
+    return k + 1
+
+
+class QPLayout:
+    """The QP of horizons ``Np``, ``Nc`` (SPEC 4.2): sizes, row blocks, CSC pattern, workspace views.
+
+    Rows (``rows``, slices of A's rows, in this order): 'du', 'u', 'y_upper', 'y_lower', 'slack'.
+    Workspace (``work``, slices of the float64 array that :func:`build_qp` fills): 'px', 'q',
+    'ax', 'l', 'u' (the QP in OSQP's form), 'yfree', 'srsp'; ``size`` its length.
+    """
+
+    def __init__(self, Np: int, Nc: int):
+        self.Np, self.Nc = int(Np), int(Nc)
+        n, m, n_px, n_ax, r_du, r_u, r_yhi, r_ylo, r_slack = _qp_dims(self.Np, self.Nc)
+        self.n, self.m, self.n_px, self.n_ax = n, m, n_px, n_ax
+        self.rows = {"du": slice(r_du, r_du + self.Nc), "u": slice(r_u, r_u + self.Nc),
+                     "y_upper": slice(r_yhi, r_yhi + self.Np), "y_lower": slice(r_ylo, r_ylo + self.Np),
+                     "slack": slice(r_slack, r_slack + 1)}
+        off = _work_offsets(self.Np, self.Nc)
+        names = ("px", "q", "ax", "l", "u", "yfree", "srsp")
+        self.work = {k: slice(off[i], off[i + 1]) for i, k in enumerate(names)}
+        self.size = off[7]
+        self.p_rows = np.zeros(n_px, dtype=np.int64)
+        self.p_ptr = np.zeros(n + 1, dtype=np.int64)
+        self.a_rows = np.zeros(n_ax, dtype=np.int64)
+        self.a_ptr = np.zeros(n + 1, dtype=np.int64)
+        # the same fill code as build_qp, run once in Python (bounds-checked) to record the pattern
+        srsp = np.zeros(self.Np)
+        kp = _fill_p.py_func(self.Np, self.Nc, srsp, 0.0, 0.0, 0.0, 0.0, np.zeros(n_px), self.p_rows,
+                             self.p_ptr, True)
+        ka = _fill_a.py_func(self.Np, self.Nc, srsp, np.zeros(n_ax), self.a_rows, self.a_ptr, True)
+        if (kp, ka) != (n_px, n_ax):     # _qp_dims counts what _fill_p / _fill_a write
+            raise AssertionError(f"QP layout: {kp}, {ka} nonzeros written, {n_px}, {n_ax} counted")
+
+    @property
+    def pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(p_rows, p_ptr, a_rows, a_ptr): CSC patterns of P (upper triangle) and A."""
+        return self.p_rows, self.p_ptr, self.a_rows, self.a_ptr
+
+
+QPSettingSlot = SlotLayout.define("QPSettingSlot", [(0, (
+    ("NP", "N_p, prediction horizon, samples"),
+    ("NC", "N_c, control horizon, samples"),
+    ("Q", "output weight, 1/rad^2 or 1/m^2"),
+    ("R", "increment weight, 1/mA^2"),
+    ("S", "input weight, 1/mA^2"),
+    ("RHO", "slack weight, 1/rad^2 or 1/m^2"),
+    ("ULIM", "u_max, effective current limit, mA"),
+    ("DULIM", "du_max, increment limit per period, mA"),
+    ("YMIN", "lower output limit, rad or m"),
+    ("YMAX", "upper output limit, rad or m"),
+    ("FRIC", "1: friction at the state in the linearisation and the prediction (paper's mode), 0: not"),
+    ("TS", "T_s, control period, s"),
+    ("NSUB", "RK4 sub-steps of the nonlinear one-step prediction"),
+))], module=__name__, summary="Settings vector ``cfg`` of :func:`build_qp` (SPEC 4.2; one array, few numba "
+                              "arguments).")
 
 
 @njit(cache=True)
 def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
     """Fill the QP vectors (OSQP form: Px, q, Ax, l, u) of one period into ``work``.
 
-    Layout of ``work``: :func:`work_layout`; settings in ``cfg`` (``C_*`` indices). Returns
-    False if any number is non-finite or a bound pair is crossed (:func:`check_qp`; the QP is
-    then not sent to the solver and the controller falls back). Units: u_prev in A; decision
-    variables du in mA and the slack in mrad/mm.
+    Layout of ``work``: :func:`_work_offsets` (views: :class:`QPLayout`); settings in ``cfg``
+    (:data:`QPSettingSlot`); CSC order of the values: :func:`_fill_p`, :func:`_fill_a`. Returns False if
+    any number is non-finite or a bound pair is crossed (:func:`check_qp`; the QP is then not
+    sent to the solver and the controller falls back). Units: u_prev in A; decision variables du
+    in mA and the slack in mrad/mm.
     """
-    np_ = int(cfg[C_NP])
-    nc = int(cfg[C_NC])
-    q_w, r_w, s_w, rho = cfg[C_Q], cfg[C_R], cfg[C_S], cfg[C_RHO]
-    u_lim_ma, du_lim_ma = cfg[C_ULIM], cfg[C_DULIM]
-    y_min, y_max = cfg[C_YMIN], cfg[C_YMAX]
-    fric_state = cfg[C_FRIC] != 0.0
-    ts = cfg[C_TS]
-    nsub = int(cfg[C_NSUB])
-    n_px = nc * (nc + 1) // 2 + 1
-    n = nc + 1
-    n_ax = 0
-    for j in range(nc):
-        n_ax += 1 + (nc - j) + 2 * (np_ - j)
-    n_ax += 2 * np_ + 1
-    m_rows = 2 * nc + 2 * np_ + 1
-    o = 0
-    px = work[o:o + n_px]
-    o += n_px
-    qv = work[o:o + n]
-    o += n
-    ax = work[o:o + n_ax]
-    o += n_ax
-    lv = work[o:o + m_rows]
-    o += m_rows
-    uv = work[o:o + m_rows]
-    o += m_rows
-    yfree = work[o:o + np_]
-    o += np_
-    srsp = work[o:o + np_]
+    np_ = int(cfg[QPSettingSlot.NP])
+    nc = int(cfg[QPSettingSlot.NC])
+    q_w, r_w = cfg[QPSettingSlot.Q], cfg[QPSettingSlot.R]
+    s_w, rho = cfg[QPSettingSlot.S], cfg[QPSettingSlot.RHO]
+    u_lim_ma, du_lim_ma = cfg[QPSettingSlot.ULIM], cfg[QPSettingSlot.DULIM]
+    y_min, y_max = cfg[QPSettingSlot.YMIN], cfg[QPSettingSlot.YMAX]
+    fric_state = cfg[QPSettingSlot.FRIC] != 0.0
+    ts = cfg[QPSettingSlot.TS]
+    nsub = int(cfg[QPSettingSlot.NSUB])
+    n, m_rows, n_px, n_ax, r_du, r_u, r_yhi, r_ylo, r_slack = _qp_dims(np_, nc)
+    o_px, o_q, o_ax, o_l, o_u, o_yfree, o_srsp, size = _work_offsets(np_, nc)
+    px = work[o_px:o_px + n_px]
+    qv = work[o_q:o_q + n]
+    ax = work[o_ax:o_ax + n_ax]
+    lv = work[o_l:o_l + m_rows]
+    uv = work[o_u:o_u + m_rows]
+    yfree = work[o_yfree:o_yfree + np_]
+    srsp = work[o_srsp:o_srsp + np_]
 
     dist0 = z4 + w_seq[0]
     ac, bc = K.jacobian(pv, x0, u_prev, p1, p2, dist0, fric_state)
@@ -235,55 +368,28 @@ def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
         h[:] = xt
     # T[i, j] = srsp[i - j] for i >= j (y_{i+1} response to du_j)
     u_prev_ma = u_prev * 1e3
-    k = 0
-    for col in range(nc):
-        for row in range(col + 1):
-            acc = 0.0
-            for i in range(col, np_):
-                acc += srsp[i - row] * srsp[i - col]
-            px[k] = q_w * acc + s_w * (nc - col) + (r_w if row == col else 0.0)
-            k += 1
-    px[k] = rho * _SLACK_SCALE * _SLACK_SCALE
+    no_pattern = np.empty(0, dtype=np.int64)
+    _fill_p(np_, nc, srsp, q_w, r_w, s_w, rho, px, no_pattern, no_pattern, False)
     for j in range(nc):
         acc = 0.0
         for i in range(j, np_):
             acc += srsp[i - j] * (yfree[i] - ref[i + 1])
         qv[j] = q_w * acc + s_w * u_prev_ma * (nc - j)
     qv[nc] = 0.0
-    # constraint values in the CSC order of _patterns
-    k = 0
+    _fill_a(np_, nc, srsp, ax, no_pattern, no_pattern, False)
     for j in range(nc):
-        ax[k] = 1.0                  # du bound
-        k += 1
-        for _m in range(j, nc):      # u bounds
-            ax[k] = 1.0
-            k += 1
-        for i in range(j, np_):      # y upper
-            ax[k] = srsp[i - j]
-            k += 1
-        for i in range(j, np_):      # y lower
-            ax[k] = srsp[i - j]
-            k += 1
-    for _i in range(np_):
-        ax[k] = -_SLACK_SCALE
-        k += 1
-    for _i in range(np_):
-        ax[k] = _SLACK_SCALE
-        k += 1
-    ax[k] = 1.0
-    for j in range(nc):
-        lv[j] = -du_lim_ma
-        uv[j] = du_lim_ma
-        lv[nc + j] = -u_lim_ma - u_prev_ma
-        uv[nc + j] = u_lim_ma - u_prev_ma
+        lv[r_du + j] = -du_lim_ma
+        uv[r_du + j] = du_lim_ma
+        lv[r_u + j] = -u_lim_ma - u_prev_ma
+        uv[r_u + j] = u_lim_ma - u_prev_ma
     for i in range(np_):
-        lv[2 * nc + i] = -_INF
-        uv[2 * nc + i] = y_max - yfree[i]
-        lv[2 * nc + np_ + i] = y_min - yfree[i]
-        uv[2 * nc + np_ + i] = _INF
-    lv[2 * nc + 2 * np_] = 0.0
-    uv[2 * nc + 2 * np_] = _INF
-    return check_qp(work, o + np_, o - np_ - 2 * m_rows, m_rows)
+        lv[r_yhi + i] = -_INF
+        uv[r_yhi + i] = y_max - yfree[i]
+        lv[r_ylo + i] = y_min - yfree[i]
+        uv[r_ylo + i] = _INF
+    lv[r_slack] = 0.0
+    uv[r_slack] = _INF
+    return check_qp(work, size, o_l, m_rows)
 
 
 @njit(cache=True)
@@ -310,22 +416,22 @@ class LTVMPC:
             raise ValueError(f"period must be > 0 s, got {ts!r}")
         self.model, self.params, self.ts = model, params, float(ts)
         self.friction_at_state = bool(friction_at_state)
-        p_rows, p_ptr, a_rows, a_ptr, n, m = _patterns(params.Np, params.Nc)
-        self._pat = (p_rows, p_ptr, a_rows, a_ptr)
+        lay = QPLayout(params.Np, params.Nc)
+        self.layout = lay
+        """Sizes, rows, pattern and workspace of the QP."""
+        self._pat = lay.pattern
+        n, m = lay.n, lay.m
         self.n_var, self.n_con = n, m
-        lay = work_layout(params.Np, params.Nc, p_rows.size, a_rows.size)
-        self._work = np.zeros(lay["size"].stop)
-        w = self._work
-        self._px, self._q, self._ax = w[lay["px"]], w[lay["q"]], w[lay["ax"]]
-        self._l, self._u = w[lay["l"]], w[lay["u"]]
-        self._yfree, self._srsp = w[lay["yfree"]], w[lay["srsp"]]
-        self._n_fin, self._l_off = lay["srsp"].stop, lay["l"].start
-        cfg = np.zeros(13)
-        cfg[C_NP], cfg[C_NC], cfg[C_Q], cfg[C_R], cfg[C_S], cfg[C_RHO] = (
-            params.Np, params.Nc, params.Q, params.R, params.S, params.rho)
-        cfg[C_ULIM], cfg[C_DULIM] = params.u_max * 1e3, params.du_max * 1e3
-        cfg[C_YMIN], cfg[C_YMAX] = params.y_min, params.y_max
-        cfg[C_FRIC], cfg[C_TS], cfg[C_NSUB] = float(self.friction_at_state), self.ts, params.nsub
+        self._work = np.zeros(lay.size)
+        w, lw = self._work, lay.work
+        self._px, self._q, self._ax = w[lw["px"]], w[lw["q"]], w[lw["ax"]]
+        self._l, self._u = w[lw["l"]], w[lw["u"]]
+        self._yfree, self._srsp = w[lw["yfree"]], w[lw["srsp"]]
+        self._n_fin, self._l_off = lay.size, lw["l"].start
+        cfg = QPSettingSlot.pack(NP=params.Np, NC=params.Nc, Q=params.Q, R=params.R, S=params.S,
+                                 RHO=params.rho, ULIM=params.u_max * 1e3, DULIM=params.du_max * 1e3,
+                                 YMIN=params.y_min, YMAX=params.y_max, FRIC=float(self.friction_at_state),
+                                 TS=self.ts, NSUB=params.nsub)
         self._cfg = cfg
         self._ws = np.zeros(n)
         self.backend = make_backend(params.solver, self._pat, n, m, params)

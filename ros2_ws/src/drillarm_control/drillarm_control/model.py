@@ -35,7 +35,8 @@ from .base import check_axis
 
 @dataclass(frozen=True)
 class AxisModel:
-    """Nominal third-order model of one axis; numbers in ``pv`` (layout: :mod:`kernels`)."""
+    """Nominal third-order model of one axis; numbers in ``pv`` (layout: ``kernels.SlewModelSlot`` or
+    ``kernels.PitchModelSlot``)."""
 
     axis: str
     """'slew' or 'pitch'."""
@@ -84,7 +85,7 @@ class AxisModel:
 
     def friction_force(self, v: float) -> float:
         """Regularised friction T_f(n v) (N m, motor shaft) or F_f(v) (N) at output velocity v."""
-        return float(K.friction_value(self.pv, self.pv[K.F_N] * float(v)))
+        return float(K.friction_value(self.pv, self.pv[K.ModelSlot.F_N] * float(v)))
 
     def load_to_disturbance(self, load: float, load_rate: float = 0.0) -> float:
         """The lumped disturbance d (x3' units) that an external load produces in this model.
@@ -95,9 +96,10 @@ class AxisModel:
         """
         pv = self.pv
         if self.axis == "slew":
-            t_l = load / pv[K.F_N]
-            return float(-pv[K.F_LEAK] * t_l - pv[K.F_INVJ] * load_rate / pv[K.F_N])
-        return float(-load_rate / pv[K.P_M])
+            ms = K.ModelSlot
+            t_l = load / pv[ms.F_N]
+            return float(-pv[ms.F_LEAK] * t_l - pv[ms.F_INVJ] * load_rate / pv[ms.F_N])
+        return float(-load_rate / pv[K.PitchModelSlot.M])
 
     def velocity_gain(self, y: float, p1: float, p2: float, u: float) -> float:
         """Steady-state output velocity per A of effective current, b / a1 (m/s/A or rad/s/A)."""
@@ -117,48 +119,40 @@ def build_model(axis: str, plant_params=None, friction_eps: float | None = None)
         plant_params = PlantParams()
     plant_params.validate()
     fl, va = plant_params.fluid, plant_params.valve
-    pv = np.zeros(K.PV_SIZE)
     if axis == "slew":
         s = plant_params.slew
         jt, bt = s.J_t, s.B_t
         v = s.V_mt / (4.0 * fl.beta_e)
-        pv[K.KIND] = 0.0
-        pv[K.S_A1] = (s.D_m ** 2 + s.C_im * bt) / (jt * v)
-        pv[K.S_A2] = s.C_im / v + bt / jt
-        # b = D_m k_v K_q / (n J_t V) with K_q = c_d w_v sqrt((p_s - sgn(u) p_L)/rho)
-        pv[K.S_BQ] = s.D_m * va.k_v * va.c_d * va.w_v / math.sqrt(fl.rho) / (s.n * jt * v)
-        pv[K.S_PS] = fl.p_s
-        pv[K.S_DM] = s.D_m
         fr = s.friction
-        pv[K.F_N] = s.n
-        pv[K.F_INVJ] = 1.0 / jt
-        pv[K.F_LEAK] = s.C_im / (s.n * jt * v)
+        n_fr = s.n
+        f_leak = s.C_im / (s.n * jt * v)
+        layout = K.SlewModelSlot
+        model = {"KIND": K.SLEW_KIND,
+                 "A1": (s.D_m ** 2 + s.C_im * bt) / (jt * v),
+                 "A2": s.C_im / v + bt / jt,
+                 # b = D_m k_v K_q / (n J_t V) with K_q = c_d w_v sqrt((p_s - sgn(u) p_L)/rho)
+                 "BQ": s.D_m * va.k_v * va.c_d * va.w_v / math.sqrt(fl.rho) / (s.n * jt * v),
+                 "PS": fl.p_s, "DM": s.D_m,
+                 "F_N": n_fr, "F_INVJ": 1.0 / jt, "F_LEAK": f_leak}
         y_min, y_max = s.theta_min, s.theta_max
-        load_gain = -pv[K.F_LEAK] / s.n
+        load_gain = -f_leak / s.n
     else:
         p = plant_params.pitch
-        pv[K.KIND] = 1.0
-        pv[K.P_BETA] = fl.beta_e
-        pv[K.P_A1], pv[K.P_A2] = p.A_1, p.A_2
-        pv[K.P_V10], pv[K.P_V20] = p.V_10, p.V_20
-        pv[K.P_L] = p.L
-        pv[K.P_M] = p.m_c
-        pv[K.P_BC] = p.B_c
-        pv[K.P_CIC] = p.C_ic
-        pv[K.P_G] = va.c_d * va.w_v * va.k_v * math.sqrt(2.0 / fl.rho)
-        pv[K.P_PS], pv[K.P_P0] = fl.p_s, fl.p_0
         fr = p.friction
-        pv[K.F_N] = 1.0
-        pv[K.F_INVJ] = 1.0 / p.m_c
-        pv[K.F_LEAK] = 0.0
+        n_fr = 1.0
+        layout = K.PitchModelSlot
+        model = {"KIND": K.PITCH_KIND, "BETA": fl.beta_e, "A1": p.A_1, "A2": p.A_2, "V10": p.V_10,
+                 "V20": p.V_20, "L": p.L, "M": p.m_c, "BC": p.B_c, "CIC": p.C_ic,
+                 "G": va.c_d * va.w_v * va.k_v * math.sqrt(2.0 / fl.rho), "PS": fl.p_s, "P0": fl.p_0,
+                 "F_N": n_fr, "F_INVJ": 1.0 / p.m_c, "F_LEAK": 0.0}
         y_min, y_max = 0.0, p.L
         load_gain = 0.0
-    pv[K.F_C], pv[K.F_S], pv[K.F_VF] = fr.coulomb, fr.static, fr.v_stribeck
-    pv[K.F_ALPHA], pv[K.F_KF] = fr.alpha, fr.viscous
-    eps_out = (fr.v_stribeck / pv[K.F_N]) / 10.0 if friction_eps is None else float(friction_eps)
+    eps_out = (fr.v_stribeck / n_fr) / 10.0 if friction_eps is None else float(friction_eps)
     if not (math.isfinite(eps_out) and eps_out > 0):
         raise ValueError(f"friction_eps must be a finite velocity > 0, got {friction_eps!r}")
-    pv[K.F_EPS] = eps_out * pv[K.F_N]     # kernels evaluate T_f on the friction shaft
+    pv = layout.pack(**model, F_C=fr.coulomb, F_S=fr.static, F_VF=fr.v_stribeck, F_ALPHA=fr.alpha,
+                     F_KF=fr.viscous,
+                     F_EPS=eps_out * n_fr)     # kernels evaluate T_f on the friction shaft
     pv.setflags(write=False)
     return AxisModel(axis=axis, pv=pv, u_dz=va.u_dz, u_max=va.u_max, y_min=y_min, y_max=y_max,
                      p_s=fl.p_s, load_gain=load_gain)

@@ -5,8 +5,9 @@ OSQP's form
 
     min 1/2 x' P x + q' x   s.t.  l <= A x <= u,      x = [du_0 .. du_{Nc-1} (mA), s (slack)],
 
-with the row order of :func:`drillarm_control.ltv_mpc._patterns`: Nc du bounds, Nc u bounds,
-Np y upper, Np y lower, s >= 0. Each backend takes the numbers as the solver wants them:
+with the rows and the CSC pattern of :class:`drillarm_control.ltv_mpc.QPLayout`: Nc du bounds,
+Nc u bounds, Np y upper, Np y lower, s >= 0 (du rows first, the slack row last). Each backend
+takes the numbers as the solver wants them:
 
 * **daqp**: the first Nc rows and the last row are plain bounds of the variables, so
   they become DAQP's *simple bounds* (no row of A, no multiplication in the dual); the other
@@ -53,8 +54,9 @@ def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
     """OSQP-form CSC data -> DAQP's dense form (in place, no allocation).
 
     h: (n, n) symmetric from the upper triangle in ``px``; ag: (m - nc - 1, n) general rows
-    (OSQP rows nc .. m-2); bu/bl: n simple bounds (du rows 0..nc-1, then the slack row m-1)
-    followed by the general rows' bounds.
+    (OSQP rows nc .. m-2: the u and y rows); bu/bl: n simple bounds (du rows 0..nc-1, then the
+    slack row m-1) followed by the general rows' bounds. Row blocks: ``ltv_mpc.QPLayout.rows``
+    (du rows first and the slack row last, so nc = n - 1 and m = l.size fix the split).
     """
     n = h.shape[0]
     nc = n - 1

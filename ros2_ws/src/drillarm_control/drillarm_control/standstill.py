@@ -199,7 +199,9 @@ class StandstillSupervisor:
         self.ts = float(ts)
         self.stiction = float(stiction)
         pv = model.pv
-        self.mass = pv[K.P_M] if model.axis == "pitch" else pv[K.F_N] / pv[K.F_INVJ]   # M = m_c or n J_t
+        # M = m_c or n J_t
+        self.mass = (pv[K.PitchModelSlot.M] if model.axis == "pitch"
+                     else pv[K.ModelSlot.F_N] / pv[K.ModelSlot.F_INVJ])
         self.noise = NoiseEstimator()
         self._hist = [0.0] * (self.p.stuck_periods + 1)
         self._hi = 0
@@ -213,8 +215,8 @@ class StandstillSupervisor:
         """F_h from the chamber pressures: A_1 p_1 - A_2 p_2 (N) or D_m (p_1 - p_2) (N m, motor)."""
         pv = self.model.pv
         if self.model.axis == "pitch":
-            return pv[K.P_A1] * p1 - pv[K.P_A2] * p2
-        return pv[K.S_DM] * (p1 - p2)
+            return pv[K.PitchModelSlot.A1] * p1 - pv[K.PitchModelSlot.A2] * p2
+        return pv[K.SlewModelSlot.DM] * (p1 - p2)
 
     def reset(self, y: float, f_h: float) -> None:
         self.noise.reset()

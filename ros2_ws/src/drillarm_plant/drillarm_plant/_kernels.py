@@ -28,8 +28,9 @@ that resolves the hydraulic and contact modes.
 
 End stops: stiff spring-damper contact beyond x_min / x_max that only pushes.
 
-State vector (float64[5]): x, v, p_1, p_2, mode (0 stuck, +1 / -1 sliding direction).
-The parameter vector layout is given by the ``P_*`` indices below (built by the axis modules).
+State vector: :data:`PlantStateSlot` (x, v, p_1, p_2, friction mode). Parameter vector:
+:data:`PlantSlot`, one layout for both axes, filled by name with ``PlantSlot.pack`` in the axis
+modules (SPEC 2.3, 2.4).
 No fastmath: results are IEEE-deterministic run to run.
 """
 from __future__ import annotations
@@ -37,39 +38,46 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from drillarm_description.slots import SlotLayout
 from numba import njit
 
-# Parameter-vector layout (compile-time constants inside the kernels).
-P_BETA = 0      # beta_e, Pa
-P_PS = 1        # p_s, Pa
-P_P0 = 2        # p_0, Pa
-P_KQ = 3        # c_d w_v sqrt(2/rho), q = KQ x_v S(dp)
-P_KV = 4        # k_v, m/A
-P_UDZ = 5       # u_dz, A
-P_DPL = 6       # dp_lam, Pa
-P_A1 = 7        # A_1 (D_m), m^2 (m^3/rad)
-P_A2 = 8        # A_2 (D_m)
-P_V10 = 9       # V_10, m^3
-P_V20 = 10      # V_20, m^3
-P_G1 = 11       # dV_1/dx, m^2 (0 for the motor)
-P_G2 = 12       # -dV_2/dx, m^2 (0 for the motor)
-P_XL = 13       # X_L: x at which V_2 = V_20, m
-P_LEAK = 14     # C, m^3/(s Pa)
-P_MASS = 15     # M, kg or kg m^2
-P_DAMP = 16     # B, N s/m or N m s/rad
-P_FC = 17       # F_c
-P_FS = 18       # F_s
-P_VF = 19       # v_f
-P_ALPHA = 20    # alpha_f
-P_KF = 21       # k_f
-P_XMIN = 22     # lower stop
-P_XMAX = 23     # upper stop
-P_KSTOP = 24    # stop stiffness
-P_CSTOP = 25    # stop damping
-N_PARAMS = 26
+PlantSlot = SlotLayout.define("PlantSlot", [(0, (
+    ("BETA", "beta_e, effective bulk modulus, Pa (SPEC 2.3, 2.4)"),
+    ("PS", "p_s, supply pressure, Pa (SPEC 2.1)"),
+    ("P0", "p_0, tank pressure, Pa (SPEC 2.1)"),
+    ("KQ", "c_d w_v sqrt(2/rho), orifice coefficient (q = KQ x_v S(dp)), m^2/(s sqrt(Pa)) (SPEC 2.1)"),
+    ("KV", "k_v, spool opening per A, m/A (SPEC 2.1)"),
+    ("UDZ", "u_dz, valve dead-zone half-width, A (SPEC 2.1)"),
+    ("DPL", "dp_lam, laminar width of the regularised root S(dp), Pa (SPEC 2.1)"),
+    ("A1", "A_1: piston area, m^2 (pitch); D_m, displacement, m^3/rad (slew) (SPEC 2.3, 2.4)"),
+    ("A2", "A_2: annulus area, m^2 (pitch); D_m, m^3/rad (slew)"),
+    ("V10", "V_10, chamber-1 volume at x = 0, m^3 (slew: V_mt / 2)"),
+    ("V20", "V_20, chamber-2 volume at x = X_L, m^3 (slew: V_mt / 2)"),
+    ("G1", "dV_1/dx, m^2 (pitch: A_1; slew: 0)"),
+    ("G2", "-dV_2/dx, m^2 (pitch: A_2; slew: 0)"),
+    ("XL", "X_L, x at which V_2 = V_20, m (pitch: L; slew: 0)"),
+    ("LEAK", "C, internal leakage coefficient C_ic or C_im, m^3/(s Pa)"),
+    ("MASS", "M, moving mass m_c in kg (pitch) or inertia J_t in kg m^2 (slew)"),
+    ("DAMP", "B, viscous damping B_c in N s/m (pitch) or B_t in N m s/rad (slew)"),
+    ("FC", "F_c, Coulomb friction, N or N m (SPEC 2.2)"),
+    ("FS", "F_s, static friction (stiction), N or N m (SPEC 2.2)"),
+    ("VF", "v_f, Stribeck velocity, m/s or rad/s (SPEC 2.2)"),
+    ("ALPHA", "alpha_f, Stribeck exponent, 1 (SPEC 2.2)"),
+    ("KF", "k_f, viscous friction coefficient, N s/m or N m s/rad (SPEC 2.2)"),
+    ("XMIN", "lower end stop, m or rad (motor shaft)"),
+    ("XMAX", "upper end stop, m or rad (motor shaft)"),
+    ("KSTOP", "end-stop contact stiffness, N/m or N m/rad"),
+    ("CSTOP", "end-stop contact damping, N s/m or N m s/rad"),
+))], module=__name__, summary="Parameter vector ``prm`` of the actuator kernels (both axes, "
+                              "actuator coordinate x: motor angle for slew, piston stroke for pitch).")
 
-S_X, S_V, S_P1, S_P2, S_MODE = 0, 1, 2, 3, 4
-N_STATE = 5
+PlantStateSlot = SlotLayout.define("PlantStateSlot", [(0, (
+    ("X", "x: motor angle theta_m in rad (slew) or piston stroke y in m (pitch)"),
+    ("V", "v = dx/dt, rad/s or m/s"),
+    ("P1", "p_1, chamber-1 pressure, Pa"),
+    ("P2", "p_2, chamber-2 pressure, Pa"),
+    ("MODE", "friction mode: 0 stuck, +1 / -1 sliding direction (SPEC 2.2)"),
+))], module=__name__, summary="State vector of one actuator (float64).")
 
 
 @njit(cache=True)
@@ -104,34 +112,36 @@ def sliding_friction(v, direction, f_c, f_s, v_f, alpha, k_f):
 @njit(cache=True)
 def stop_force(x, v, prm):
     """End-stop contact force (pushes only), N or N m."""
-    if x > prm[P_XMAX]:
-        return min(0.0, -prm[P_KSTOP] * (x - prm[P_XMAX]) - prm[P_CSTOP] * v)
-    if x < prm[P_XMIN]:
-        return max(0.0, prm[P_KSTOP] * (prm[P_XMIN] - x) - prm[P_CSTOP] * v)
+    if x > prm[PlantSlot.XMAX]:
+        return min(0.0, -prm[PlantSlot.KSTOP] * (x - prm[PlantSlot.XMAX]) - prm[PlantSlot.CSTOP] * v)
+    if x < prm[PlantSlot.XMIN]:
+        return max(0.0, prm[PlantSlot.KSTOP] * (prm[PlantSlot.XMIN] - x) - prm[PlantSlot.CSTOP] * v)
     return 0.0
 
 
 @njit(cache=True)
 def driving_force(x, v, p1, p2, load, prm):
     """Net force on the moving part except friction: A_1 p_1 - A_2 p_2 - B v - F_L + F_stop."""
-    return prm[P_A1] * p1 - prm[P_A2] * p2 - prm[P_DAMP] * v - load + stop_force(x, v, prm)
+    return (prm[PlantSlot.A1] * p1 - prm[PlantSlot.A2] * p2 - prm[PlantSlot.DAMP] * v - load
+            + stop_force(x, v, prm))
 
 
 @njit(cache=True)
 def derivatives(x, v, p1, p2, mode, g, load, prm):
     """Right-hand side (dx, dv, dp_1, dp_2) of the actuator ODE (module docstring)."""
-    v1 = prm[P_V10] + prm[P_G1] * x
-    v2 = prm[P_V20] + prm[P_G2] * (prm[P_XL] - x)
-    q1, q2 = orifice_flows(g, p1, p2, prm[P_PS], prm[P_P0], prm[P_DPL])
-    leak = prm[P_LEAK] * (p1 - p2)
+    v1 = prm[PlantSlot.V10] + prm[PlantSlot.G1] * x
+    v2 = prm[PlantSlot.V20] + prm[PlantSlot.G2] * (prm[PlantSlot.XL] - x)
+    q1, q2 = orifice_flows(g, p1, p2, prm[PlantSlot.PS], prm[PlantSlot.P0], prm[PlantSlot.DPL])
+    leak = prm[PlantSlot.LEAK] * (p1 - p2)
     if mode == 0.0:
         v = 0.0
-    dp1 = prm[P_BETA] / v1 * (q1 - prm[P_A1] * v - leak)
-    dp2 = prm[P_BETA] / v2 * (-q2 + prm[P_A2] * v + leak)
+    dp1 = prm[PlantSlot.BETA] / v1 * (q1 - prm[PlantSlot.A1] * v - leak)
+    dp2 = prm[PlantSlot.BETA] / v2 * (-q2 + prm[PlantSlot.A2] * v + leak)
     if mode == 0.0:
         return 0.0, 0.0, dp1, dp2
-    ff = sliding_friction(v, mode, prm[P_FC], prm[P_FS], prm[P_VF], prm[P_ALPHA], prm[P_KF])
-    return v, (driving_force(x, v, p1, p2, load, prm) - ff) / prm[P_MASS], dp1, dp2
+    ff = sliding_friction(v, mode, prm[PlantSlot.FC], prm[PlantSlot.FS], prm[PlantSlot.VF],
+                          prm[PlantSlot.ALPHA], prm[PlantSlot.KF])
+    return v, (driving_force(x, v, p1, p2, load, prm) - ff) / prm[PlantSlot.MASS], dp1, dp2
 
 
 @njit(cache=True)
@@ -141,12 +151,12 @@ def advance(state, prm, current, load0, load1, n_sub, h):
     ``current`` is the clamped valve current (A); the load F_L goes linearly from ``load0``
     (start of period) to ``load1`` (end). ``state`` = [x, v, p_1, p_2, mode].
     """
-    x = state[S_X]
-    v = state[S_V]
-    p1 = state[S_P1]
-    p2 = state[S_P2]
-    mode = state[S_MODE]
-    g = prm[P_KQ] * valve_opening(current, prm[P_KV], prm[P_UDZ])
+    x = state[PlantStateSlot.X]
+    v = state[PlantStateSlot.V]
+    p1 = state[PlantStateSlot.P1]
+    p2 = state[PlantStateSlot.P2]
+    mode = state[PlantStateSlot.MODE]
+    g = prm[PlantSlot.KQ] * valve_opening(current, prm[PlantSlot.KV], prm[PlantSlot.UDZ])
     dl = (load1 - load0) / n_sub
     hh = 0.5 * h
     for j in range(n_sub):
@@ -165,19 +175,19 @@ def advance(state, prm, current, load0, load1, n_sub, h):
         if mode == 0.0 or v * mode <= 0.0:
             v = 0.0
             fa = driving_force(x, 0.0, p1, p2, lb, prm)
-            if abs(fa) > prm[P_FS]:
+            if abs(fa) > prm[PlantSlot.FS]:
                 mode = 1.0 if fa > 0.0 else -1.0
             else:
                 mode = 0.0
-    state[S_X] = x
-    state[S_V] = v
-    state[S_P1] = p1
-    state[S_P2] = p2
-    state[S_MODE] = mode
+    state[PlantStateSlot.X] = x
+    state[PlantStateSlot.V] = v
+    state[PlantStateSlot.P1] = p1
+    state[PlantStateSlot.P2] = p2
+    state[PlantStateSlot.MODE] = mode
 
 
 def new_state(x0: float, p1: float, p2: float) -> np.ndarray:
     """A state vector at rest (stuck) at ``x0`` with the given chamber pressures."""
-    s = np.zeros(N_STATE)
-    s[S_X], s[S_P1], s[S_P2] = x0, p1, p2
+    s = np.zeros(PlantStateSlot.vector_size())
+    s[PlantStateSlot.X], s[PlantStateSlot.P1], s[PlantStateSlot.P2] = x0, p1, p2
     return s

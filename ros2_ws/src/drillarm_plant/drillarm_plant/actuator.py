@@ -14,27 +14,17 @@ import numpy as np
 from drillarm_description.params import FluidParams, FrictionParams, ValveParams
 
 from . import _kernels as K
+from ._kernels import PlantSlot, PlantStateSlot
 
 RK4_STABILITY_LIMIT = 2.5
 """Largest |lambda| h accepted for any fast linear mode (RK4's real-axis limit is 2.785)."""
 
 
-def base_vector(fluid: FluidParams, valve: ValveParams, friction: FrictionParams) -> np.ndarray:
-    """Parameter vector with the fluid, valve and friction entries filled in."""
-    prm = np.zeros(K.N_PARAMS)
-    prm[K.P_BETA] = fluid.beta_e
-    prm[K.P_PS] = fluid.p_s
-    prm[K.P_P0] = fluid.p_0
-    prm[K.P_KQ] = valve.orifice_coefficient(fluid)
-    prm[K.P_KV] = valve.k_v
-    prm[K.P_UDZ] = valve.u_dz
-    prm[K.P_DPL] = valve.dp_laminar
-    prm[K.P_FC] = friction.coulomb
-    prm[K.P_FS] = friction.static
-    prm[K.P_VF] = friction.v_stribeck
-    prm[K.P_ALPHA] = friction.alpha
-    prm[K.P_KF] = friction.viscous
-    return prm
+def common_slots(fluid: FluidParams, valve: ValveParams, friction: FrictionParams) -> dict[str, float]:
+    """The fluid, valve and friction slots of :data:`PlantSlot` (the axis modules add the rest)."""
+    return {"BETA": fluid.beta_e, "PS": fluid.p_s, "P0": fluid.p_0, "KQ": valve.orifice_coefficient(fluid),
+            "KV": valve.k_v, "UDZ": valve.u_dz, "DPL": valve.dp_laminar, "FC": friction.coulomb,
+            "FS": friction.static, "VF": friction.v_stribeck, "ALPHA": friction.alpha, "KF": friction.viscous}
 
 
 class HydraulicAxis:
@@ -61,14 +51,15 @@ class HydraulicAxis:
     def _check_step(self) -> None:
         """Refuse a sub-step too long for the fast linear modes (hydraulic, stop contact, orifice)."""
         p = self.prm
-        m = p[K.P_MASS]
-        v_min = min(p[K.P_V10], p[K.P_V20])
-        k_h = p[K.P_BETA] * (p[K.P_A1] ** 2 + p[K.P_A2] ** 2) / v_min   # stiffest hydraulic spring
-        c, k = p[K.P_CSTOP] + p[K.P_DAMP], p[K.P_KSTOP] + k_h
+        m = p[PlantSlot.MASS]
+        v_min = min(p[PlantSlot.V10], p[PlantSlot.V20])
+        # stiffest hydraulic spring
+        k_h = p[PlantSlot.BETA] * (p[PlantSlot.A1] ** 2 + p[PlantSlot.A2] ** 2) / v_min
+        c, k = p[PlantSlot.CSTOP] + p[PlantSlot.DAMP], p[PlantSlot.KSTOP] + k_h
         disc = c * c - 4.0 * k * m
         contact = (c + math.sqrt(disc)) / (2 * m) if disc > 0 else math.sqrt(k / m)
-        g_max = p[K.P_KQ] * p[K.P_KV] * self.u_max
-        laminar = p[K.P_BETA] / v_min * (g_max / math.sqrt(p[K.P_DPL]) + p[K.P_LEAK])
+        g_max = p[PlantSlot.KQ] * p[PlantSlot.KV] * self.u_max
+        laminar = p[PlantSlot.BETA] / v_min * (g_max / math.sqrt(p[PlantSlot.DPL]) + p[PlantSlot.LEAK])
         for what, lam in (("hydraulic/end-stop mode", contact), ("laminar orifice mode", laminar)):
             if lam * self.h > RK4_STABILITY_LIMIT:
                 raise ValueError(
@@ -95,7 +86,7 @@ class HydraulicAxis:
            state with the valve opened just past the dead zone to feed the leakage.
         """
         p = self.prm
-        a1, a2, ps, p0 = p[K.P_A1], p[K.P_A2], p[K.P_PS], p[K.P_P0]
+        a1, a2, ps, p0 = p[PlantSlot.A1], p[PlantSlot.A2], p[PlantSlot.PS], p[PlantSlot.P0]
         if a1 != a2 and p0 <= load / (a1 - a2) <= ps:
             p1 = p2 = load / (a1 - a2)
         elif a1 == a2 and load == 0.0:
@@ -111,7 +102,7 @@ class HydraulicAxis:
     def reset(self, position: float, load: float) -> None:
         """At rest (stuck) at output ``position`` with equilibrium pressures for actuator ``load``."""
         x0 = position * self.scale
-        lo, hi = self.prm[K.P_XMIN], self.prm[K.P_XMAX]
+        lo, hi = self.prm[PlantSlot.XMIN], self.prm[PlantSlot.XMAX]
         if not (lo <= x0 <= hi):
             raise ValueError(f"{self.name}: initial position {position!r} outside the stops "
                              f"[{lo / self.scale:.6g}, {hi / self.scale:.6g}]")
@@ -126,24 +117,24 @@ class HydraulicAxis:
     @property
     def position(self) -> float:
         """Output position: gear angle in rad (slew) or stroke in m (pitch)."""
-        return float(self.state[K.S_X]) / self.scale
+        return float(self.state[PlantStateSlot.X]) / self.scale
 
     @property
     def velocity(self) -> float:
         """Output velocity, rad/s or m/s."""
-        return float(self.state[K.S_V]) / self.scale
+        return float(self.state[PlantStateSlot.V]) / self.scale
 
     @property
     def p1(self) -> float:
         """Chamber-1 pressure, Pa."""
-        return float(self.state[K.S_P1])
+        return float(self.state[PlantStateSlot.P1])
 
     @property
     def p2(self) -> float:
         """Chamber-2 pressure, Pa."""
-        return float(self.state[K.S_P2])
+        return float(self.state[PlantStateSlot.P2])
 
     @property
     def stuck(self) -> bool:
         """True while friction holds the axis at rest."""
-        return bool(self.state[K.S_MODE] == 0.0)
+        return bool(self.state[PlantStateSlot.MODE] == 0.0)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from drillarm_description.params import PlantParams
 
-from . import _kernels as K
-from .actuator import HydraulicAxis, base_vector
+from ._kernels import PlantSlot
+from .actuator import HydraulicAxis, common_slots
 
 
 class PitchAxis(HydraulicAxis):
@@ -19,20 +19,10 @@ class PitchAxis(HydraulicAxis):
 
     def __init__(self, params: PlantParams, period_s: float):
         c = params.pitch
-        prm = base_vector(params.fluid, params.valve, c.friction)
-        prm[K.P_A1] = c.A_1
-        prm[K.P_A2] = c.A_2
-        prm[K.P_V10] = c.V_10
-        prm[K.P_V20] = c.V_20
-        prm[K.P_G1] = c.A_1
-        prm[K.P_G2] = c.A_2
-        prm[K.P_XL] = c.L
-        prm[K.P_LEAK] = c.C_ic
-        prm[K.P_MASS] = c.m_c
-        prm[K.P_DAMP] = c.B_c
-        prm[K.P_XMIN] = 0.0
-        prm[K.P_XMAX] = c.L
-        prm[K.P_KSTOP] = c.stop_stiffness
-        prm[K.P_CSTOP] = c.stop_damping
+        prm = PlantSlot.pack(
+            **common_slots(params.fluid, params.valve, c.friction),
+            A1=c.A_1, A2=c.A_2, V10=c.V_10, V20=c.V_20, G1=c.A_1, G2=c.A_2, XL=c.L,
+            LEAK=c.C_ic, MASS=c.m_c, DAMP=c.B_c,
+            XMIN=0.0, XMAX=c.L, KSTOP=c.stop_stiffness, CSTOP=c.stop_damping)
         super().__init__("pitch", prm, scale=1.0, load_gain=1.0, load_offset=c.F_0,
                          substeps=c.substeps, period_s=period_s, u_max=params.valve.u_max)

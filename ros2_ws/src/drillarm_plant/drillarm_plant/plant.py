@@ -19,7 +19,7 @@ import numpy as np
 from drillarm_description.params import PlantParams
 from drillarm_msgs_py.topics import AXES
 
-from . import _kernels as K
+from ._kernels import PlantSlot
 from .actuator import HydraulicAxis
 from .pitch_axis import PitchAxis
 from .scenarios import Scenario, load_scenario
@@ -64,7 +64,7 @@ class Plant:
         for name in self.axes:
             sc = self.scenario.axes[name]
             ax = _AXIS_CLASSES[name](self.params, self.period_s)
-            lo_stop, hi_stop = ax.prm[K.P_XMIN] / ax.scale, ax.prm[K.P_XMAX] / ax.scale
+            lo_stop, hi_stop = ax.prm[PlantSlot.XMIN] / ax.scale, ax.prm[PlantSlot.XMAX] / ax.scale
             for target in sc.targets:
                 if not (lo_stop <= target <= hi_stop):
                     raise ValueError(f"scenario {self.scenario.source}: axes.{name}: reference value "

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from drillarm_description.params import PlantParams
 
-from . import _kernels as K
-from .actuator import HydraulicAxis, base_vector
+from ._kernels import PlantSlot
+from .actuator import HydraulicAxis, common_slots
 
 
 class SlewAxis(HydraulicAxis):
@@ -20,17 +20,11 @@ class SlewAxis(HydraulicAxis):
 
     def __init__(self, params: PlantParams, period_s: float):
         s = params.slew
-        prm = base_vector(params.fluid, params.valve, s.friction)
-        prm[K.P_A1] = prm[K.P_A2] = s.D_m
-        prm[K.P_V10] = prm[K.P_V20] = s.V_mt / 2.0
-        prm[K.P_G1] = prm[K.P_G2] = 0.0          # motor volumes do not change with angle
-        prm[K.P_XL] = 0.0
-        prm[K.P_LEAK] = s.C_im
-        prm[K.P_MASS] = s.J_t
-        prm[K.P_DAMP] = s.B_t
-        prm[K.P_XMIN] = s.theta_min * s.n
-        prm[K.P_XMAX] = s.theta_max * s.n
-        prm[K.P_KSTOP] = s.stop_stiffness
-        prm[K.P_CSTOP] = s.stop_damping
+        prm = PlantSlot.pack(
+            **common_slots(params.fluid, params.valve, s.friction),
+            A1=s.D_m, A2=s.D_m, V10=s.V_mt / 2.0, V20=s.V_mt / 2.0,
+            G1=0.0, G2=0.0, XL=0.0,                  # motor volumes do not change with angle
+            LEAK=s.C_im, MASS=s.J_t, DAMP=s.B_t,
+            XMIN=s.theta_min * s.n, XMAX=s.theta_max * s.n, KSTOP=s.stop_stiffness, CSTOP=s.stop_damping)
         super().__init__("slew", prm, scale=s.n, load_gain=1.0 / s.n, load_offset=0.0,
                          substeps=s.substeps, period_s=period_s, u_max=params.valve.u_max)
