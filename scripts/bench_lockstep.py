@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from ament_index_python.packages import get_package_prefix
+from drillarm_plant.scenarios import load_scenario
 
 CASES = [("paper_slew", "pltv_mpc", "slew"), ("paper_pitch", "pltv_mpc", "pitch"),
          ("bolt_pattern", "pltv_mpc", "slew + pitch"), ("bolt_pattern", "pid", "slew + pitch")]
@@ -28,8 +29,6 @@ CASES = [("paper_slew", "pltv_mpc", "slew"), ("paper_pitch", "pltv_mpc", "pitch"
 def exe(pkg: str, name: str) -> str:
     return str(Path(get_package_prefix(pkg)) / "lib" / pkg / name)
 
-from drillarm_plant.scenarios import load_scenario
-
 
 def run_case(scenario: str, controller: str, duration: float) -> tuple[float, float]:
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
@@ -37,7 +36,8 @@ def run_case(scenario: str, controller: str, duration: float) -> tuple[float, fl
         clog, plog = open(Path(tmp) / "c.log", "w+"), open(Path(tmp) / "p.log", "w+")
         axes = "[" + ",".join(load_scenario(scenario).axes) + "]"
         ctrl = subprocess.Popen([exe("drillarm_control", "controller_node"), "--ros-args", "-p",
-                                 f"axes:={axes}", "-p", "await_trajectory:=true", "-p", "trajectory.allow_steps:=true",
+                                 f"axes:={axes}", "-p", "await_trajectory:=true",
+                                 "-p", "trajectory.allow_steps:=true",
                                  "-p", f"controller:={controller}"],
                                 env=env, stdout=clog, stderr=subprocess.STDOUT)
         plant = subprocess.Popen([exe("drillarm_plant", "plant_node"), "--ros-args",

@@ -23,7 +23,8 @@ def tables() -> str:
     for axis in ("slew", "pitch"):
         parts.append(f"`controller_node`, {axis} motion (defaults of this axis):\n\n"
                      + markdown_table(MotionSettings, f"{axis}.motion.", default_motion(axis)))
-    parts.append("`controller_node`, trajectories (both axes):\n\n" + markdown_table(TrajectoryOptions, "trajectory."))
+    parts.append("`controller_node`, trajectories (both axes):\n\n"
+                 + markdown_table(TrajectoryOptions, "trajectory."))
     return "\n\n".join(parts)
 
 

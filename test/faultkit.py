@@ -147,7 +147,8 @@ class Run:
                          **params: Any) -> rosgraph.NodeProcess:
         from drillarm_bringup.launcher import scenario_controller_params
 
-        p = {**scenario_controller_params(self.scenario), "controller": self.controller, "clock_mode": self.mode,
+        p = {**scenario_controller_params(self.scenario), "controller": self.controller,
+             "clock_mode": self.mode,
              "wait_for_subscribers": 1, **params}  # the recorder
         return self._start(key, "drillarm_control", "controller_node", p, remaps)
 

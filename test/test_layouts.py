@@ -106,6 +106,11 @@ def test_bags_of_all_layouts_hold_the_same_messages(bags):
                 continue
             a = [m for m, _ in got[topic]]
             b = [m for m, _ in ref[topic]]
+            if topic == topics.TRAJECTORY:
+                # the plant's scenario player sends the scenario to each new subscriber: how often
+                # depends on when controller and recorder join; what it sends is the same
+                assert a and set(a) == set(b), (layout, topic, len(a), len(b))
+                continue
             assert len(a) == len(b), (layout, topic, len(a), len(b))
             first = next((i for i, (x, y) in enumerate(zip(a, b, strict=True)) if x != y), None)
             assert first is None, f"{layout} vs {ref_layout}: {topic} differs from message {first} on"

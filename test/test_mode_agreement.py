@@ -39,7 +39,8 @@ def test_controller_in_the_other_mode_refuses_and_sends_nothing(start_node, grap
     # the plant waits for this subscription, so the test's diagnostics reader is matched before the start
     graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pid", "clock_mode": ctrl_mode})
+                      {**scenario_controller_params("step_slew"), "controller": "pid",
+                       "clock_mode": ctrl_mode})
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "step_slew", "clock_mode": plant_mode, "duration_s": 3.0,
                         "exit_at_end": True, "wait_for_truth_subscribers": 1})
@@ -62,7 +63,8 @@ def test_controller_in_the_other_mode_refuses_and_sends_nothing(start_node, grap
 def test_controller_with_another_rate_refuses(start_node, graph):
     cmds = graph.collect(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pid", "clock_mode": "realtime",
+                      {**scenario_controller_params("step_slew"), "controller": "pid",
+                       "clock_mode": "realtime",
                        "rate_hz": 500.0})
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "step_slew", "clock_mode": "realtime", "duration_s": 3.0})
@@ -77,7 +79,8 @@ def test_realtime_plant_exits_at_the_end_after_every_sample(start_node, graph):
     truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
     diag = graph.collect(topics.DIAGNOSTICS, DIAG, qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pid", "clock_mode": "realtime"})
+                      {**scenario_controller_params("step_slew"), "controller": "pid",
+                       "clock_mode": "realtime"})
     plant = start_node("drillarm_plant", "plant_node",  # exit_at_end left at its default (false)
                        {"scenario": "step_slew", "clock_mode": "realtime", "duration_s": 2.0,
                         "wait_for_truth_subscribers": 1})
@@ -98,7 +101,8 @@ def test_realtime_plant_exits_at_the_end_after_every_sample(start_node, graph):
 
 def test_lockstep_plant_without_exit_at_end_says_ended(start_node, graph):
     diag = graph.collect(topics.DIAGNOSTICS, DIAG, qos.DIAGNOSTICS)
-    ctrl = start_node("drillarm_control", "controller_node", {**scenario_controller_params("step_slew"), "controller": "pid"})
+    ctrl = start_node("drillarm_control", "controller_node",
+                      {**scenario_controller_params("step_slew"), "controller": "pid"})
     plant = start_node("drillarm_plant", "plant_node", {"scenario": "step_slew", "duration_s": 0.3})
 
     def ended() -> int:

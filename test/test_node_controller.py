@@ -14,11 +14,11 @@ import time
 import numpy as np
 import pytest
 import rosgraph
+from drillarm_bringup.launcher import scenario_controller_params
 from drillarm_bringup.metrics import compute_metrics
 from drillarm_control.configs import CONFIG_DIR, load_config
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_bringup.launcher import scenario_controller_params
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.scenario_player import trajectory_messages
 from drillarm_sim.simulate import simulate
@@ -126,7 +126,8 @@ def test_lockstep_nan_and_stale_input_give_zero_and_error_then_resume(start_node
         return (y_meas, 3.5e6, 3.5e6)
     fp = FakePlant(graph, "slew", sample)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "stale_timeout_s": 0.3})
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc",
+                       "stale_timeout_s": 0.3})
     graph.send_trajectory(trajectory_messages("step_slew"), alive=[ctrl])
     assert graph.wait_for_matched([fp.pub_s, fp.pub_p], 1, 180, alive=[ctrl]), ctrl.output()
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 60, alive=[ctrl])
@@ -154,7 +155,8 @@ def test_realtime_stale_sensor_gives_zero_then_resumes(start_node, graph):
     cmds = graph.collect(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "clock_mode": "realtime",
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc",
+                       "clock_mode": "realtime",
                        "rate_hz": 200.0, "stale_timeout_s": 0.3})
     graph.send_trajectory(trajectory_messages("step_slew"), alive=[ctrl])
     assert graph.wait_for_matched([pub_s, pub_p], 1, 180, alive=[ctrl]), ctrl.output()
@@ -200,7 +202,8 @@ def test_realtime_plant_and_controller_track_a_step(start_node, graph):
     truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
     graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc", "clock_mode": "realtime",
+                      {**scenario_controller_params("step_slew"), "controller": "pltv_mpc",
+                       "clock_mode": "realtime",
                        "stale_timeout_s": 0.5})
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 180, alive=[ctrl]), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",

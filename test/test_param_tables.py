@@ -24,7 +24,8 @@ def _script():
 def test_readme_tables_are_generated_from_the_schema():
     mod = _script()
     text = (ROOT / "README.md").read_text()
-    assert mod.current_readme(text) == text, "README parameter tables are stale: run scripts/param_tables.py --write"
+    assert mod.current_readme(text) == text, ("README parameter tables are stale: "
+                                              "run scripts/param_tables.py --write")
 
 
 @pytest.mark.parametrize("cls", [MotionSettings, TrajectoryOptions])

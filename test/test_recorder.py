@@ -32,7 +32,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 AXES = ("slew", "pitch")
 PERIOD_NS = 1_000_000
-PERIODIC = [t for t in topics.all_topics(AXES) if t != topics.DIAGNOSTICS]
+PERIODIC = [t for t in topics.all_topics(AXES) if types.kind_of(t) in types.PERIODIC_KINDS]
 
 
 class RecorderProcess:

@@ -45,7 +45,8 @@ def test_scenario_as_trajectory_is_the_scenario_reference_bit_for_bit(name):
     sc = load_scenario(name)
     for axis, ax in sc.axes.items():
         tl = Timeline(ax.initial)
-        splice(tl, _traj(ax.trajectory_points(), 0, axis), 0, AxisLimits(-10, 10, 10.0, 1e3), allow_steps=True)
+        splice(tl, _traj(ax.trajectory_points(), 0, axis), 0, AxisLimits(-10, 10, 10.0, 1e3),
+               allow_steps=True)
         n = int(round(sc.duration_s * 1e3)) + 30
         gs = GridSampler(tl, TS_NS, 20)
         got = np.array([gs.window(k)[0] for k in range(n)])

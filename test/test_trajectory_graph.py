@@ -116,7 +116,8 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
     truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP) for a in axes}
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
-    assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180, alive=[ctrl]), ctrl.output()
+    assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180,
+                                     alive=[ctrl]), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "bolt_pattern", "clock_mode": mode, "duration_s": 200.0,
                         "play_reference": False, "wait_for_subscribers": 1, "wait_for_truth_subscribers": 1,
@@ -135,7 +136,7 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
         t_sent = max(cv.stamp_to_ns(truth["slew"][-1].header.stamp), 0)
         graph.send_trajectory(first if i == 0 else _goal(hole), alive=[ctrl, plant])
 
-        def arrived(i=i):
+        def arrived(i=i, n_status=n_status):
             for a in axes:
                 new = _status(status[a][n_status[a]:])
                 if not any(int(v["accepted"]) == i + 1 and v["in_position"] == "True" for _, _, v in new):
@@ -157,7 +158,8 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
             row[f"{a}_error"] = y - hole[a]
             # judged on the true position: within the tolerance plus what the sensor adds
             assert abs(y - hole[a]) <= tol[a] + sensor_err[a], (i, a, y, hole[a])
-            assert not any("refused" in v["last_refusal"] for _, _, v in _status(status[a]) if v["last_refusal"])
+            assert not any("refused" in v["last_refusal"] for _, _, v in _status(status[a])
+                           if v["last_refusal"])
         figures.append(row)
     print(f"\n{mode}: time to each goal (README example = 0, then holes 1-5; sent -> in position, plant "
           "time) and the true error then:")

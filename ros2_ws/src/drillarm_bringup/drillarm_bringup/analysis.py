@@ -276,6 +276,8 @@ def load_run(bag_dir: Path | str) -> RunData:
         if kind == "diagnostics":
             diag.append(msg)
             continue
+        if kind not in types.PERIODIC_KINDS:
+            continue  # trajectories and their status: events, not signals on the sample grid
         s = series.setdefault((types.axis_of(m.topic), kind), _Series())
         s.stamps.append(_stamp_ns(msg))
         s.recv.append(m.log_time_ns)

@@ -120,7 +120,8 @@ def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:
         log_path=logs / "plant_node.log")
     controller = NodeProcess(
         "controller_node", "drillarm_control", "controller_node",
-        params={**scenario_controller_params(scenario), "controller": spec.controller, "clock_mode": spec.mode,
+        params={**scenario_controller_params(scenario), "controller": spec.controller,
+                "clock_mode": spec.mode,
                 "rate_hz": 1.0 / spec.period_s, "wait_for_subscribers": 1, **spec.controller_params},
         params_files=list(spec.params_files), log_path=logs / "controller_node.log")
     recorder = NodeProcess(

@@ -39,7 +39,7 @@ Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
   something is learned a new ``drillarm`` record is written (readers take the last one).
 
 Gaps and late messages (reported in the log at the end and on ``/diagnostics`` every
-``diagnostics_period_s``): per periodic topic (all but /diagnostics), a stamp not later than
+``diagnostics_period_s``): per periodic topic (types.PERIODIC_KINDS), a stamp not later than
 the previous one counts as *late*; the *gaps* are the sample stamps missing between the first
 and the last stamp, ``round((last - first) / period) + 1 - (received - late)``, with ``period``
 = ``period_s`` (or, when 0, the smallest stamp step seen). A gap means the publisher skipped
@@ -319,7 +319,7 @@ class Recorder:
             kind = types.kind_of(name)
             profile = qos.for_kind(kind)  # what the publishers offer (contract), recorded in the bag
             cid = self.bag.add_topic(name, types.TYPE_NAMES[kind], [profile])
-            st = TopicStats(name, periodic=kind != "diagnostics")
+            st = TopicStats(name, periodic=kind in types.PERIODIC_KINDS)
             self.stats.topics[name] = st
             sub = self.io_node.create_subscription(types.MESSAGE_TYPES[kind], name, _unused_callback,
                                                    reader_qos(profile, params.history_depth), raw=True)

@@ -23,7 +23,6 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-
 from drillarm_msgs_py.schema import setting
 
 from .motion import MotionSettings
@@ -73,7 +72,8 @@ class TrajectoryOptions:
     allow_steps: bool = setting(False, "accept reference steps: a first point at time_from_start 0 away from "
                                 "the reference, or two points at one time (simulation step tests; a machine "
                                 "keeps false)")
-    max_age_s: float = setting(0.5, "refuse a trajectory whose header.stamp lies further in the past (a sender "
+    max_age_s: float = setting(0.5, "refuse a trajectory whose header.stamp lies further in the past "
+                               "(a sender "
                                "with a wrong clock); a zero stamp means now", unit="s", range=(0.0, 1e9))
 
 
@@ -183,11 +183,13 @@ class AxisReference:
     def status(self, t_ns: int) -> ReferenceStatus:
         tl = self.timeline
         if tl is None:
-            return ReferenceStatus(Activity.WAITING, 0.0, False, math.nan, math.nan, self.enabled, self.accepted,
+            return ReferenceStatus(Activity.WAITING, 0.0, False, math.nan, math.nan, self.enabled,
+                                   self.accepted,
                                    self.refused, self.last_refusal)
         left = max(0.0, tl.end_s - t_ns / NS_PER_S) if math.isfinite(tl.end_s) else 0.0
         act = Activity.HOLDING if left <= 0.0 else (Activity.STOPPING if self.stopping else Activity.MOVING)
-        return ReferenceStatus(act, left, self._in_position, tl.final, self._error, self.enabled, self.accepted,
+        return ReferenceStatus(act, left, self._in_position, tl.final, self._error, self.enabled,
+                               self.accepted,
                                self.refused, self.last_refusal)
 
 

@@ -105,7 +105,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-
 from std_srvs.srv import SetBool
 
 from .axis_reference import Activity, AxisReference, ReferenceSet, TrajectoryOptions
@@ -225,7 +224,8 @@ class ControllerNode(Node):
                                    self.trajectory_options)
         self.refs = ReferenceSet({a: ax.ref for a, ax in self.ax.items()})
         self.refs.set_enabled(self.motion_enabled, None)
-        self._early_trajectories: list = []   # real time: stamped trajectories before the stamp origin is known
+        # real time: stamped trajectories before the stamp origin is known
+        self._early_trajectories: list = []
         self._got_trajectory: set[str] = set()
         self.step_count = 0
         self._last_diag_wall = time.monotonic()
@@ -273,18 +273,24 @@ class ControllerNode(Node):
 
     def _declare(self) -> None:
         P = self._param
-        axes = P("axes", list(topics.AXES), "controlled axes (slew, pitch); each holds the position measured at "
+        axes = P("axes", list(topics.AXES), "controlled axes (slew, pitch); each holds the position "
+                 "measured at "
                  "its first sample until a trajectory arrives on /drillarm/trajectory")
         bad = [a for a in axes if a not in topics.AXES]
         if bad or not axes or len(set(axes)) != len(axes):
-            raise ParameterError(f"parameter axes must list distinct axes of {list(topics.AXES)}, got {list(axes)}")
+            raise ParameterError(f"parameter axes must list distinct axes of {list(topics.AXES)}, "
+                                 f"got {list(axes)}")
         self.axes = tuple(a for a in topics.AXES if a in axes)
-        self._motion = {a: declare_group(self, f"{a}.motion.", MotionSettings, default_motion(a)) for a in self.axes}
+        self._motion = {a: declare_group(self, f"{a}.motion.", MotionSettings, default_motion(a))
+                        for a in self.axes}
         self.trajectory_options = declare_group(self, "trajectory.", TrajectoryOptions)
-        self.motion_enabled = P("motion_enabled", True, "execute trajectories (false: refuse them and stop a move "
+        self.motion_enabled = P("motion_enabled", True, "execute trajectories (false: refuse them and stop "
+                                "a move "
                                 "in progress within the motion limits; also ~/enable)", read_only=False)
-        self.await_trajectory = P("await_trajectory", False, "subscribe to the samples only once a trajectory "
-                                  "for every controlled axis has come (a scenario run: the reference is there "
+        self.await_trajectory = P("await_trajectory", False, "subscribe to the samples only once a "
+                                  "trajectory "
+                                  "for every controlled axis has come (a scenario run: the reference "
+                                  "is there "
                                   "from the first sample, as offline)")
         self.clock_mode = P("clock_mode", "lockstep", "lockstep (answer each sample of the sim-time plant) "
                             "or realtime (wall-clock timer at rate_hz)", choices=CLOCK_MODES)
@@ -340,7 +346,8 @@ class ControllerNode(Node):
                              Parameter("config_name", value=self.config_label)])
         missing = [a for a in self.axes if a not in base.axes]
         if missing:
-            raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} (set axes "
+            raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} "
+                                 "(set axes "
                                  "to the axes it has)")
         self._flat: dict[str, object] = {}
         for a in base.axes:
@@ -398,7 +405,8 @@ class ControllerNode(Node):
                 continue
             if prm.name == "motion_enabled":
                 if not isinstance(prm.value, bool):
-                    return SetParametersResult(successful=False, reason="motion_enabled must be true or false")
+                    return SetParametersResult(successful=False,
+                                               reason="motion_enabled must be true or false")
                 enable = prm.value
             elif prm.name in self._flat:
                 if prm.type_ == Parameter.Type.NOT_SET:
@@ -435,7 +443,8 @@ class ControllerNode(Node):
             self.motion_enabled = enable
             self.refs.set_enabled(enable, self._now_rel())
             self.get_logger().warning(f"motion {'enabled' if enable else 'disabled'}"
-                                      + ("" if enable else ": trajectories refused, a move in progress stops"))
+                                      + ("" if enable else ": trajectories refused, a move in progress "
+                                         "stops"))
             for ax in self.ax.values():
                 self._publish_status(ax, force=True)
         self.stale_timeout_s = float(stale)
@@ -468,9 +477,11 @@ class ControllerNode(Node):
             self.msg_est[a] = cv.estimate_msg(0, [0.0] * 4)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
-        self.pub_status = {a: self.create_publisher(MESSAGE_TYPES["trajectory_status"], topics.trajectory_status(a),
+        self.pub_status = {a: self.create_publisher(MESSAGE_TYPES["trajectory_status"],
+                                                    topics.trajectory_status(a),
                                                     qos.STATUS) for a in self.axes}
-        self.create_subscription(MESSAGE_TYPES["trajectory"], topics.TRAJECTORY, self._on_trajectory, qos.TRAJECTORY)
+        self.create_subscription(MESSAGE_TYPES["trajectory"], topics.TRAJECTORY, self._on_trajectory,
+                                 qos.TRAJECTORY)
         self.create_service(SetBool, topics.ENABLE_SERVICE, self._on_enable)
         self._subscribed = False
         self._created_wall = time.monotonic()
@@ -687,20 +698,24 @@ class ControllerNode(Node):
         if ax.refusal_latest:
             level, text = "ERROR", f"refused: {st.last_refusal}"
         elif not st.motion_enabled:
-            level, text = "WARN", "motion disabled" + (", stopping" if st.activity is Activity.STOPPING else "")
+            level, text = "WARN", "motion disabled" + (", stopping" if st.activity is Activity.STOPPING
+                                                       else "")
         elif st.in_position:
             level, text = "OK", "in position"
         elif st.activity is Activity.MOVING:
             level, text = "WARN", f"moving, {st.time_left_s:.3f} s left"
         else:
-            level, text = "WARN", st.activity.value + ("" if st.activity is Activity.WAITING else ", not in position")
+            level, text = "WARN", st.activity.value + ("" if st.activity is Activity.WAITING
+                                                       else ", not in position")
         ns = (t_rel or 0) + (self._origin_ns or 0)
         self.pub_status[ax.name].publish(cv.diagnostic_array(max(ns, 0), [cv.diagnostic_status(
-            f"controller_node/{ax.name}/trajectory", f"drillarm/{ax.name}", level, text, self._status_values(st))]))
+            f"controller_node/{ax.name}/trajectory", f"drillarm/{ax.name}", level, text,
+            self._status_values(st))]))
 
     @staticmethod
     def _status_values(st) -> dict:
-        return {"activity": st.activity.value, "time_left_s": float(st.time_left_s), "in_position": st.in_position,
+        return {"activity": st.activity.value, "time_left_s": float(st.time_left_s),
+                "in_position": st.in_position,
                 "target": float(st.target), "error": float(st.error), "motion_enabled": st.motion_enabled,
                 "accepted": st.accepted, "refused": st.refused, "last_refusal": st.last_refusal}
 
@@ -945,8 +960,9 @@ class ControllerNode(Node):
                      ax.ref.status(self._now_rel() or 0)).items()},
                  **(ax.response.summary("response_time") if self.clock_mode == "realtime" else {})}))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
-        for ax in self.ax.values():
-            self._publish_status(ax, force=True)
+        if self.clock_mode == "realtime":   # (lockstep: on change only, so a run's bag is the same every time)
+            for ax in self.ax.values():
+                self._publish_status(ax, force=True)
 
 
 def component(cli_args: list[str] | None = None) -> NodeSpec:

@@ -50,7 +50,8 @@ class MotionSettings:
     """Motion limits and in-position tolerance of one axis: the parameters ``<axis>.motion.<field>``."""
 
     max_velocity: float = setting(0.2, "speed limit of trajectories and goals (default: SPEED_MARGIN x the "
-                                  "no-load speed at full current)", unit="rad/s (slew), m/s (pitch)", range=(1e-6, 10.0),
+                                  "no-load speed at full current)", unit="rad/s (slew), m/s (pitch)",
+                                  range=(1e-6, 10.0),
                                   read_only=False)
     max_acceleration: float = setting(0.4, "acceleration limit of trajectories and goals (default: the speed "
                                       "limit in ACCEL_TIME_S)", unit="rad/s^2, m/s^2", range=(1e-6, 100.0),

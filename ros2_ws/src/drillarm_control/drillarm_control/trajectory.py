@@ -124,7 +124,8 @@ class Segment:
             s2, s3, s4, s5 = s * s, s ** 3, s ** 4, s ** 5
             pos = pos + (v0 * (s - 6.0 * s3 + 8.0 * s4 - 3.0 * s5) + v1 * (-4.0 * s3 + 7.0 * s4 - 3.0 * s5)
                          + 0.5 * a0 * (s2 - 3.0 * s3 + 3.0 * s4 - s5) + 0.5 * a1 * (s3 - 2.0 * s4 + s5))
-            ds = ds + (v0 * (1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4) + v1 * (-12.0 * s2 + 28.0 * s3 - 15.0 * s4)
+            ds = ds + (v0 * (1.0 - 18.0 * s2 + 32.0 * s3 - 15.0 * s4)
+                       + v1 * (-12.0 * s2 + 28.0 * s3 - 15.0 * s4)
                        + 0.5 * a0 * (2.0 * s - 9.0 * s2 + 12.0 * s3 - 5.0 * s4)
                        + 0.5 * a1 * (3.0 * s2 - 8.0 * s3 + 5.0 * s4))
             dds = dds + (v0 * (-36.0 * s + 96.0 * s2 - 60.0 * s3) + v1 * (-24.0 * s + 84.0 * s2 - 60.0 * s3)
@@ -255,7 +256,8 @@ def check_points(traj: AxisTrajectory, limits: AxisLimits, *, allow_steps: bool 
         prev = p
     last = traj.points[-1]
     if (last.velocity or 0.0) != 0.0 or (last.acceleration or 0.0) != 0.0:
-        raise TrajectoryRefused(f"{traj.joint}: the last point must be at rest (velocity and acceleration 0): "
+        raise TrajectoryRefused(f"{traj.joint}: the last point must be at rest (velocity and acceleration "
+                                "0): "
                                 "the arm holds it")
 
 
@@ -269,18 +271,21 @@ def check_segments(joint: str, segments: list[Segment], limits: AxisLimits) -> N
         t = seg.t0 + (seg.t1 - seg.t0) * np.linspace(0.0, 1.0, CHECK_SAMPLES + 1)
         p, v, a = seg.evaluate(t)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v)) and np.all(np.isfinite(a))):
-            raise TrajectoryRefused(f"{joint}: the trajectory is not finite between {seg.t0:g} and {seg.t1:g} s")
+            raise TrajectoryRefused(f"{joint}: the trajectory is not finite between {seg.t0:g} "
+                                    f"and {seg.t1:g} s")
         i = int(np.argmax(np.abs(v)))
         if abs(v[i]) > v_lim:
             raise TrajectoryRefused(f"{joint}: speed {abs(v[i]):.4g} at {t[i]:.3f} s exceeds the axis's "
                                     f"{limits.v_max:.4g} (make the move slower)")
         i = int(np.argmax(np.abs(a)))
         if abs(a[i]) > a_lim:
-            raise TrajectoryRefused(f"{joint}: acceleration {abs(a[i]):.4g} at {t[i]:.3f} s exceeds the axis's "
+            raise TrajectoryRefused(f"{joint}: acceleration {abs(a[i]):.4g} at {t[i]:.3f} s exceeds "
+                                    "the axis's "
                                     f"{limits.a_max:.4g} (make the move slower)")
         if p.min() < limits.y_min - 1e-12 or p.max() > limits.y_max + 1e-12:
             raise TrajectoryRefused(f"{joint}: the interpolated reference leaves the axis limits "
-                                    f"[{limits.y_min:g}, {limits.y_max:g}] between {seg.t0:g} and {seg.t1:g} s")
+                                    f"[{limits.y_min:g}, {limits.y_max:g}] between {seg.t0:g} "
+                                    f"and {seg.t1:g} s")
 
 
 # --- planned moves ---------------------------------------------------------------------------
@@ -348,7 +353,8 @@ def _pieces_from(traj: AxisTrajectory, start_ns: int, here: State) -> list[Piece
         pieces.append(Piece(prev_t, t, seg))
         prev_t, prev = t, p
     if not pieces:
-        pieces.append(Piece(prev_t, prev_t, Segment(prev_t, prev_t, Interp.HOLD, prev.position, prev.position)))
+        pieces.append(Piece(prev_t, prev_t, Segment(prev_t, prev_t, Interp.HOLD, prev.position,
+                                                    prev.position)))
     return pieces
 
 
@@ -375,7 +381,8 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
     check_points(traj, limits, allow_steps=allow_steps)
     start_ns = now_ns if traj.start_ns is None else int(traj.start_ns)
     if start_ns < now_ns and (now_ns - start_ns) / NS_PER_S > max_age_s:
-        raise TrajectoryRefused(f"{traj.joint}: the trajectory starts {(now_ns - start_ns) / NS_PER_S:.3f} s in "
+        raise TrajectoryRefused(f"{traj.joint}: the trajectory starts {(now_ns - start_ns) / NS_PER_S:.3f} s "
+                                "in "
                                 f"the past (more than {max_age_s:g} s): check the sender's clock")
     now_s = _ns_to_s(now_ns)
     final = traj.points[-1].position
@@ -401,7 +408,8 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
     # a start in the past
     abs_ns = [start_ns + p.t_ns for p in traj.points]
     if abs_ns[-1] <= now_ns:
-        raise TrajectoryRefused(f"{traj.joint}: the trajectory ended {(now_ns - abs_ns[-1]) / NS_PER_S:.3f} s ago")
+        raise TrajectoryRefused(f"{traj.joint}: the trajectory ended "
+                                f"{(now_ns - abs_ns[-1]) / NS_PER_S:.3f} s ago")
     here = timeline.state(now_s)
     pieces = _pieces_from(traj, start_ns, timeline.state(_ns_to_s(start_ns)))
     if abs(_value_at(pieces, now_s, final) - here.position) <= jump_tolerance:

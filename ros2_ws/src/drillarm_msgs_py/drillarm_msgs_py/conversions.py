@@ -8,10 +8,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rosgraph_msgs.msg import Clock
-from builtin_interfaces.msg import Duration
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -121,7 +120,8 @@ TrajectoryPointValues = tuple[int, tuple[float, ...], tuple[float, ...] | None, 
 """(time_from_start ns, positions, velocities or None, accelerations or None), one value per joint."""
 
 
-def trajectory_msg(stamp_ns: int, joints: Sequence[str], points: Sequence[TrajectoryPointValues]) -> JointTrajectory:
+def trajectory_msg(stamp_ns: int, joints: Sequence[str],
+                   points: Sequence[TrajectoryPointValues]) -> JointTrajectory:
     """A JointTrajectory; ``stamp_ns`` 0 = start now (SPEC 4.6)."""
     msg = JointTrajectory()
     msg.header.stamp = ns_to_stamp(int(stamp_ns))
@@ -148,7 +148,8 @@ def trajectory_values(msg: JointTrajectory) -> tuple[int, tuple[str, ...], list[
             raise ValueError(f"point {i} has {len(p.positions)} positions for {n} joint(s)")
         for name, arr in (("velocities", p.velocities), ("accelerations", p.accelerations)):
             if len(arr) not in (0, n):
-                raise ValueError(f"point {i} has {len(arr)} {name} for {n} joint(s) (give none or one per joint)")
+                raise ValueError(f"point {i} has {len(arr)} {name} for {n} joint(s) "
+                                 "(give none or one per joint)")
         t_ns = p.time_from_start.sec * NS_PER_S + p.time_from_start.nanosec
         out.append((t_ns, tuple(float(v) for v in p.positions),
                     tuple(float(v) for v in p.velocities) if len(p.velocities) else None,

@@ -96,7 +96,8 @@ def validate(obj) -> None:
         if spec.range is not None and isinstance(v, int | float) and not isinstance(v, bool):
             lo, hi = spec.range
             if not lo <= v <= hi:
-                raise ValueError(f"{f.name} must be in [{lo:g}, {hi:g}]{' ' + spec.unit if spec.unit else ''}, "
+                raise ValueError(f"{f.name} must be in [{lo:g}, {hi:g}]"
+                                 f"{' ' + spec.unit if spec.unit else ''}, "
                                  f"got {v!r}")
         if spec.choices and v not in spec.choices:
             raise ValueError(f"{f.name} must be one of {', '.join(spec.choices)}, got {v!r}")

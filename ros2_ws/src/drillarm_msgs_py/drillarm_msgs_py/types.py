@@ -62,6 +62,10 @@ MESSAGE_TYPES = {
 }
 """Topic kind -> message class."""
 
+PERIODIC_KINDS = frozenset({"sensor", "pressure", "valve_current", "ground_truth", "reference", "estimate", "clock"})
+"""Topic kinds with one message per control period (the recorder counts their gaps; analysis aligns
+them on the sample grid). /diagnostics, the trajectory input and the trajectory status are events."""
+
 TYPE_NAMES = {
     "sensor": "sensor_msgs/msg/JointState",
     "pressure": "sensor_msgs/msg/JointState",

@@ -258,8 +258,10 @@ class PlantNode(Node):
                              "(false: stay, sim time paused, diagnostics 'ended' every second); a realtime "
                              "plant always exits at the end", read_only=False)
         self.play_reference = P("play_reference", True, "publish the scenario's reference moves on "
-                                "/drillarm/trajectory (the stand-in for an operator console, SPEC 4.6): to each "
-                                "new subscriber the rest of the scenario from the plant's time; false = the arm "
+                                "/drillarm/trajectory (the stand-in for an operator console, SPEC 4.6): "
+                                "to each "
+                                "new subscriber the rest of the scenario from the plant's time; "
+                                "false = the arm "
                                 "is commanded from elsewhere")
         # fault injection (off by default): silence one axis's position sensor for a window
         self.silence_axis = P("fault.sensor_silence.axis", "", "FAULT INJECTION: axis whose position "

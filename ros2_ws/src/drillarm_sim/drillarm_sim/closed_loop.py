@@ -59,7 +59,8 @@ class ClosedLoop:
         self.currents = dict.fromkeys(plant.axes, 0.0)
         self.k = 0
 
-    def run(self, n: int, record: RecordHook | None = None, after: Callable[[int], None] | None = None) -> int:
+    def run(self, n: int, record: RecordHook | None = None,
+            after: Callable[[int], None] | None = None) -> int:
         """Run steps ``k .. k + n - 1``; returns the steps done (fewer when ``record`` stopped the run)."""
         plant, refs, ctrls, currents = self.plant, self.refs, self.ctrls, self.currents
         period_ns = plant.period_ns
