@@ -960,7 +960,8 @@ class ControllerNode(Node):
                      ax.ref.status(self._now_rel() or 0)).items()},
                  **(ax.response.summary("response_time") if self.clock_mode == "realtime" else {})}))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
-        if self.clock_mode == "realtime":   # (lockstep: on change only, so a run's bag is the same every time)
+        # lockstep: on change only, so the bag of a run is the same every time
+        if self.clock_mode == "realtime":
             for ax in self.ax.values():
                 self._publish_status(ax, force=True)
 
