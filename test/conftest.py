@@ -40,7 +40,15 @@ def pytest_configure(config):
         config.addinivalue_line("markers", f"{name}: {text}")
 
 
+SLOW_FIRST = True
+"""Run the files with a slow test first: pytest-xdist hands out files in collection order, so a long
+file started last would leave the other worker idle at the end (./test.sh)."""
+
+
 def pytest_collection_modifyitems(config, items):
+    if SLOW_FIRST:
+        slow_files = {item.fspath for item in items if item.get_closest_marker("slow") is not None}
+        items.sort(key=lambda item: item.fspath not in slow_files)   # stable: the order within stays
     for item in items:
         if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.graph)

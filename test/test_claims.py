@@ -15,7 +15,8 @@ from drillarm_control.configs import load_config
 from drillarm_sim.objective import TUNING_CASES, TUNING_SCENARIO, make_objective, with_params
 from drillarm_sim.simulate import simulate
 
-pytestmark = [pytest.mark.timeout(900), pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")]
+pytestmark = [pytest.mark.timeout(900), pytest.mark.slow,
+              pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")]
 
 SCENARIO = {"slew": "paper_slew", "pitch": "paper_pitch"}
 CONFIGS = ("pltv_mpc", "pltv_mpc_paper", "ltv_mpc", "pltv_mpc_nofric",

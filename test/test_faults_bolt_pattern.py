@@ -25,8 +25,10 @@ from faultkit import U_MAX, record_figure
 pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph, pytest.mark.slow]
 
 DURATION_S = float(os.environ.get("DRILLARM_FAULT_BOLT_S", "8"))
-CONTROLLERS = [c for c in ("pltv_mpc", "pltv_mpc_paper", "pid", "adrc", "pid_tuned", "adrc_tuned")
+CONTROLLERS = [c for c in ("pltv_mpc", "pltv_mpc_paper", "pid", "adrc")
+               + (("pid_tuned", "adrc_tuned") if os.environ.get("DRILLARM_FAULT_BOLT_ALL") else ())
                if c in list_configs()]
+"""The re-tuned baselines too with DRILLARM_FAULT_BOLT_ALL=1 (figures only; kept out of the suite's time)."""
 BOUNDED = {"slew": 0.04, "pitch": 0.007}
 """Stable: max |e| below a tenth of the pattern's moves (0.4 rad, 0.07 m), rad / m."""
 SETTLED = {"slew": 1e-3, "pitch": 2e-4}

@@ -162,6 +162,7 @@ def test_realtime_controller_killed_launcher(tmp_path):
                    "bag_s_after_kill": gt_after_kill, "run_wall_s": round(t_exit - t_launch, 1)})
 
 
+@pytest.mark.realtime   # after the kill the plant free-runs on the wall clock: run alone (SPEC 9.2)
 def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
     from drillarm_bringup.launcher import LaunchError, RunSpec, run_graph
 

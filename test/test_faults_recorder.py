@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 from drillarm_bringup import bag as baglib
+from drillarm_msgs_py import topics
 from faultkit import Run, load, realtime_shortfall, record_figure, write_scenario
 
 pytestmark = [pytest.mark.timeout(600), pytest.mark.realtime]
@@ -48,7 +49,7 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
         r1 = run.start_recorder(name="", key="rec_auto1")
         r2 = run.start_recorder(name="", key="rec_auto2")
         for r in (r1, r2):
-            assert r.wait_for_output("recording 14 topics", 120), run.logs()
+            assert r.wait_for_output(f"recording {len(topics.all_topics())} topics", 120), run.logs()
         assert run.wait_exit("plant", 300) == 0, run.logs()  # a dead subscriber does not hold it up
         for r in (r1, r2):
             assert r.stop() == 0, run.logs()

@@ -52,6 +52,7 @@ def _steps(u: np.ndarray) -> np.ndarray:
     return d
 
 
+@pytest.mark.realtime   # lockstep too: while the controller is down the plant free-runs on the wall clock
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
     scn = write_scenario(tmp_path, duration_s=30.0)  # a slow machine starts the new controller late

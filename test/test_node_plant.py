@@ -141,6 +141,7 @@ def test_lockstep_rejects_nan_and_clamps(start_node, graph):
     assert node["periods"] == str(n) and node["controller_losses"] == "0"
 
 
+@pytest.mark.realtime   # after the loss the plant free-runs on the wall clock: run alone (SPEC 9.2)
 def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node, graph):
     # +5 mA for the first 100 samples, silent for 300 (lost), then -3 mA again (back)
     def policy(a, k):

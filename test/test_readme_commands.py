@@ -39,7 +39,7 @@ import pytest
 import rosgraph
 from drillarm_bringup import bag as baglib
 
-pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph]
+pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph, pytest.mark.slow]
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 APT_SECTION = "On a machine with ROS 2 Jazzy from apt"

@@ -379,6 +379,9 @@ def test_subscriptions_use_the_contract_qos(pubgraph, domain, tmp_path):
             want = qos.for_kind(types.kind_of(t))
             got = lst[0].qos_profile
             assert got.reliability == want.reliability == ReliabilityPolicy.RELIABLE
-            assert got.durability == want.durability == DurabilityPolicy.VOLATILE
+            assert got.durability == want.durability
+            latched = types.kind_of(t) == "trajectory_status"
+            want_d = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+            assert got.durability == want_d
     finally:
         assert rec.stop(signal.SIGINT) == 0

@@ -213,26 +213,31 @@ def test_the_grid_sampler_follows_a_splice():
 
 
 @pytest.mark.parametrize("t_join_s", [1.0, 6.5, 13.0])
-def test_a_scenario_resent_to_a_running_controller_continues_its_reference(t_join_s):
-    """What the plant's scenario player sends when a subscriber joins at t_join (start = t_join, the first
-    point the reference state there): a running controller's reference goes on unchanged (to rounding),
-    a controller that joins then follows the scenario from its measured position without a jump."""
+def test_a_scenario_resent_to_a_running_controller_changes_nothing_and_a_new_one_joins(t_join_s):
+    """What the plant's scenario player sends when a subscriber joins a running lockstep scenario
+    (drillarm_plant.scenario_player.resend_messages: stamp 1 ns, the points from then on): a controller
+    that follows the scenario keeps its reference to the last bit; one that joins then (holding a measured
+    position 2 mrad off, more than the tolerance) goes from there to the scenario's next point without a
+    jump."""
+    from drillarm_msgs_py import conversions as cv
+    from drillarm_plant.scenario_player import resend_messages
+
     ax = load_scenario("paper_slew").axes["slew"]
     lim = AxisLimits(0.0, 2.0, 0.2, 0.4)
+    (msg,) = resend_messages("paper_slew", "lockstep", 0)
+    stamp, joints, pts = cv.trajectory_values(msg)
+    resent = _traj([(t, p[0], v[0], a[0]) for t, p, v, a in pts], stamp)
     running = Timeline(ax.initial)
-    splice(running, _traj(ax.trajectory_points(), 0), 0, lim)
-    t_ns = int(t_join_s * S)
-    start, pts = ax.trajectory_from(t_ns)
-    now = t_ns + 20 * TS_NS   # received and applied 20 periods later
-    before = running.sample(np.arange(0.0, 30.0, 1e-3))[0]
-    splice(running, _traj(pts, start), now, lim, jump_tolerance=1e-3, max_age_s=0.5)
-    after = running.sample(np.arange(0.0, 30.0, 1e-3))[0]
-    assert np.max(np.abs(after - before)) < 1e-12
-    # a new controller holding a measured position 2 mrad off the reference
-    joined = Timeline(float(ax.reference(now / S)[0]) + 2e-3)
-    splice(joined, _traj(pts, start), now, lim, jump_tolerance=1e-3, max_age_s=0.5)
-    assert joined.state(now / S).position == pytest.approx(float(ax.reference(now / S)[0]) + 2e-3, abs=1e-12)
-    t = np.arange(now / S, 31.0, 1e-3)
-    p = joined.sample(t)[0]
+    splice(running, _traj(ax.trajectory_points(), None), 0, lim)
+    now = int(t_join_s * S) + 20 * TS_NS
+    t = np.arange(0.0, 31.0, 1e-3)
+    before = running.sample(t)[0]
+    splice(running, resent, now, lim, jump_tolerance=1e-3, max_age_s=math.inf)
+    assert np.array_equal(running.sample(t)[0], before)
+    y_join = float(ax.reference(now / S)[0]) + 2e-3
+    joined = Timeline(y_join)
+    splice(joined, resent, now, lim, jump_tolerance=1e-3, max_age_s=math.inf)
+    assert joined.state(now / S).position == pytest.approx(y_join, abs=1e-12)
+    p = joined.sample(np.arange(now / S, 31.0, 1e-3))[0]
     assert np.max(np.abs(np.diff(p))) <= lim.v_max * 1e-3 * (1 + LIMIT_SLACK)
     assert p[-1] == ax.targets[-1]

@@ -30,7 +30,7 @@ from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.simulate import simulate
 from faultkit import DU_MAX, MAX_MISS_SHARE
 
-pytestmark = pytest.mark.timeout(900)
+pytestmark = [pytest.mark.timeout(900), pytest.mark.slow]
 
 PERIOD_NS = 1_000_000
 S = 1_000_000_000

@@ -35,7 +35,7 @@ from drillarm_sim.simulate import simulate
 from drillarm_sim.tune import main as tune_main
 
 # the controller's OSQP wrapper warns once per setup about a future default; not ours to fix here
-pytestmark = pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")
+pytestmark = [pytest.mark.slow, pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")]
 
 PAPER_OPTIMUM = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}  # SPEC 4.2
 

@@ -101,9 +101,12 @@ def _env() -> dict[str, str]:
 def scenario_controller_params(scenario) -> dict:
     """controller_node's parameters for a scenario run (SPEC 4.6): its axes; the reference from the
     plant's scenario player before the first sample (``await_trajectory``), so the run is the offline
-    one bit for bit; reference steps allowed (the step tests)."""
+    one bit for bit; reference steps allowed (the step tests); a restarted controller accepts the
+    scenario re-sent with the run's start as its stamp (``trajectory.max_age_s``)."""
     sc = load_scenario(scenario)
-    return {"axes": list(sc.axes), "await_trajectory": True, "trajectory.allow_steps": True}
+    # a scenario is one script from the run's start: a controller that joins later takes the rest of it
+    return {"axes": list(sc.axes), "await_trajectory": True, "trajectory.allow_steps": True,
+            "trajectory.max_age_s": 1e9}
 
 
 def make_nodes(spec: RunSpec) -> dict[str, NodeProcess]:

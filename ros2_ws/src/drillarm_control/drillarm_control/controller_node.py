@@ -72,7 +72,10 @@ sensor/pressure sample within ``stale_timeout_s``, gives 0 A and an ERROR diagno
 when good data returns the controller is re-initialised from the current measurement
 (bumpless restart, ``reset``: u starts from 0 A, rate-limited by du_max) and control
 resumes. A reference outside the axis limits is clipped and counted.
-A non-finite controller output is replaced by 0 A and counted. Invalid parameters (e.g.
+A non-finite controller output is replaced by 0 A and counted. All of this, and the counters of
+/diagnostics, is :class:`drillarm_control.supervision.AxisSupervisor` (pure, unit-tested without
+DDS); this node judges only what needs the wall clock (stale input, timing) and logs and publishes
+what a step reports. Invalid parameters (e.g.
 Nc > Np, a negative weight, a zero rate) are refused with the reason: at start the node
 logs it and exits with code 2; at run time the set is refused and the old value kept.
 """
@@ -95,7 +98,6 @@ from drillarm_msgs_py.node_support import (
     group_update,
     run_nodes,
 )
-from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from rcl_interfaces.msg import (
     ParameterDescriptor,
@@ -111,6 +113,7 @@ from .axis_reference import Activity, AxisReference, ReferenceSet, TrajectoryOpt
 from .configs import KINDS, config_from_parameters, flatten_axis, list_configs, load_config, make_controller
 from .model import build_model
 from .motion import MotionSettings, axis_limits, default_motion
+from .supervision import AxisSupervisor, Event, EventKind, InputFault
 from .trajectory import AxisTrajectory, TrajectoryPoint
 
 CLOCK_MODES = ("lockstep", "realtime")
@@ -119,6 +122,8 @@ TRIGGERS = ("arrival", "timer")
 STALE_CHECK_PERIOD_S = 0.002
 """Real time, arrival trigger: period of the tick that catches stale input (0 A after stale_timeout_s) and
 sample sets whose pressure sample was lost, s."""
+STALE_TIMEOUT_S = {"realtime": 0.05, "lockstep": 0.5}
+"""Default of stale_timeout_s per clock_mode, s (see the parameter's description)."""
 DIAG_EVERY_STEPS = 100
 """Diagnostics in lockstep: every this many control steps."""
 DIAG_WALL_PERIOD_S = 0.1
@@ -137,12 +142,6 @@ stall in real time) goes on from the newest sample instead of working through a 
 answers the plant would apply in a burst (a current jump at the valve)."""
 READY_WAIT_S = 30.0
 """With wait_for_subscribers > 0: subscribe to the samples after at most this long anyway, s."""
-POSITION_MARGIN = 0.1
-"""A measured position more than this fraction of the axis range outside the range is rejected."""
-PRESSURE_RANGE_PA = (-10.0e6, 50.0e6)
-"""Plausible chamber-pressure readings, Pa: up to twice the 25 MPa transducer range of SPEC 2.6;
-below 0 because the plant model has no cavitation (a locked actuator pulled by its load reads
-about -1 MPa in a chamber, seen in the fault tests), so only far below is a broken line."""
 PLANT_MODE_WAIT_S = 0.5
 """Wait this long (wall, from the first sample) for the plant's clock_mode announcement before going on
 in this node's own mode (a plant that announces nothing, e.g. a test's stand-in), s. Shorter than the
@@ -158,14 +157,12 @@ REALIGN_PERIOD_S = 5.0
 
 
 class _Axis:
-    """State of one axis loop in the node (latest inputs, counters)."""
+    """One axis loop in the node: its supervision (``sup``: controller, bad-input state, counters), the
+    latest inputs and the ROS-side bookkeeping."""
 
-    def __init__(self, name: str, y_min: float, y_max: float):
-        self.name = name
-        self.y_min, self.y_max = y_min, y_max
-        m = POSITION_MARGIN * (y_max - y_min)
-        self.y_lo, self.y_hi = y_min - m, y_max + m   # plausible measured positions
-        self.ctrl = None
+    def __init__(self, sup: AxisSupervisor):
+        self.name = sup.name
+        self.sup = sup
         self.ref: AxisReference | None = None
         self.motion: MotionSettings | None = None
         self.status_key: tuple = ()
@@ -179,29 +176,8 @@ class _Axis:
         self.pending_ns = -1              # newest stamp seen (sensor or pressure)
         self.pending_wall = 0.0           # when it first arrived
         self.answered_ns = -1             # stamp of the last sample answered
-        self.need_reset = True
-        self.bad = ""                     # reason of the current bad-input state ("" = good)
         self.matched = False
-        # counters
-        self.steps = 0
-        self.rejected = 0
-        self.rejected_nonfinite = 0
-        self.rejected_range = 0
-        self.stale = 0
-        self.clipped = 0
-        self.nonfinite_out = 0
-        self.deadline_misses = 0
-        self.resets = 0
-        self.held = 0                     # real time: ticks without a new sample (last command held)
         self.waiting = False              # real time: answer the next sample on arrival (tick found none)
-        self.late_answers = 0             # real time: samples answered on arrival, after their tick
-        self.skipped = 0                  # real time: samples never answered (a newer one came first)
-        self.response = DelayStats()      # real time: sample arrival -> command published, s
-        self.off_grid = 0
-        self.solve_sum = 0.0
-        self.solve_max = 0.0
-        self.last_diag: dict = {}
-        self.last_u = 0.0
 
 
 class ControllerNode(Node):
@@ -216,17 +192,20 @@ class ControllerNode(Node):
         self.ax: dict[str, _Axis] = {}
         for a in self.axes:
             m = build_model(a)
-            self.ax[a] = _Axis(a, m.y_min, m.y_max)
+            self.ax[a] = _Axis(AxisSupervisor(a, m.y_min, m.y_max, lockstep=self.clock_mode == "lockstep"))
             self.ax[a].motion = self._motion[a]
         self._install_controllers(self.config, self.axes, warm_up=True)
         for a, ax in self.ax.items():
-            ax.ref = AxisReference(a, axis_limits(a, ax.motion), ax.motion, self.period_ns, ax.ctrl.preview,
-                                   self.trajectory_options)
+            ax.ref = AxisReference(a, axis_limits(a, ax.motion), ax.motion, self.period_ns,
+                                   ax.sup.ctrl.preview, self.trajectory_options)
         self.refs = ReferenceSet({a: ax.ref for a, ax in self.ax.items()})
+        for ax in self.ax.values():
+            ax.sup.attach(self.refs)
         self.refs.set_enabled(self.motion_enabled, None)
         # real time: stamped trajectories before the stamp origin is known
         self._early_trajectories: list = []
         self._got_trajectory: set[str] = set()
+        self._last_trajectory: tuple | None = None
         self.step_count = 0
         self._last_diag_wall = time.monotonic()
         self._origin_ns: int | None = 0 if self.clock_mode == "lockstep" else None
@@ -307,8 +286,13 @@ class ControllerNode(Node):
                            "READY_WAIT_S); launcher: 1, the recorder, so the plant, which waits for the "
                            "controller's and the recorder's sample subscriptions, starts only when the bag "
                            "will miss no command. 0 = at once")
-        self.stale_timeout_s = P("stale_timeout_s", 0.05, "no fresh sensor/pressure sample for this long "
-                                 "(wall) -> 0 A and ERROR, s", read_only=False, frange=(1e-4, 3600.0))
+        self.stale_timeout_s = P("stale_timeout_s", STALE_TIMEOUT_S[self.clock_mode],
+                                 "no fresh sensor/pressure sample for this long (wall) -> 0 A and ERROR, s "
+                                 "(default realtime 0.05; lockstep 0.5, below the plant's 1 s lockstep "
+                                 "timeout: a lockstep sample set is complete when both its messages "
+                                 "arrived, however long the scheduler took, so a short timeout would make "
+                                 "the run depend on the load)",
+                                 read_only=False, frange=(1e-4, 3600.0))
         # not read-only so that the resolved values can be shown; run-time changes are refused
         ctrl_name = P("controller", "", "named configuration (" + ", ".join(list_configs()) + ") or a YAML "
                       "path; empty = from a parameter file (inherits, else config_name if shipped, else the "
@@ -373,18 +357,14 @@ class ControllerNode(Node):
                 built[a] = make_controller(a, config, plant_params=None, period_s=ts)
                 if warm_up:  # JIT compile / first-call costs on a throwaway instance
                     tmp = make_controller(a, config, plant_params=None, period_s=ts)
-                    y0 = 0.5 * (self.ax[a].y_min + self.ax[a].y_max)
+                    y0 = 0.5 * (self.ax[a].sup.y_min + self.ax[a].sup.y_max)
                     tmp.reset(y0, 3.5e6, 3.5e6)
                     for _ in range(3):
                         tmp.step(y0, 3.5e6, 3.5e6, np.full(tmp.preview + 1, y0))
         except ValueError as exc:
             raise ParameterError(str(exc)) from None
         for a, c in built.items():
-            ax = self.ax[a]
-            ax.ctrl = c
-            if ax.ref is not None:
-                ax.ref.retime(int(round(ts * 1e9)), c.preview)
-            ax.need_reset = True
+            self.ax[a].sup.install(c, int(round(ts * 1e9)))  # re-times the reference; reset at next sample
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         flat = dict(self._flat)
@@ -578,7 +558,7 @@ class ControllerNode(Node):
         self.get_logger().error(f"refusing to control: {fix}. No command was or will be sent (the plant's "
                                 "watchdog / lockstep timeout keeps the valves centred); exiting with code 2")
         for ax in self.ax.values():
-            ax.bad = "clock_mode mismatch with the plant"
+            ax.sup.set_fault(InputFault.MODE_MISMATCH)
         self._publish_diagnostics(0)
         self.exit_code = 2
         self.done = True
@@ -617,9 +597,9 @@ class ControllerNode(Node):
         elif self.trigger == "arrival" and self.clock_mode == "realtime":
             if ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and self._origin_ns is not None:
                 self._answer(ax)  # bad input is judged (0 A) and good input after it recovers, in _control
-        elif ax.waiting and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and not ax.bad:
+        elif ax.waiting and ax.s_ns == ax.p_ns == ns and ns > ax.answered_ns and ax.sup.fault is None:
             ax.waiting = False  # real time: the tick found nothing new; this sample is answered now
-            ax.late_answers += 1
+            ax.sup.counters.late_answers += 1
             self._answer(ax)
 
     # --- control --------------------------------------------------------------------------
@@ -649,6 +629,11 @@ class ControllerNode(Node):
             if not self._subscribed and self._ready_to_subscribe():
                 self._make_subscriptions()
             return
+        key = (stamp_ns, joints, tuple(pts))
+        if key == self._last_trajectory:
+            # the same message again (the scenario player re-sends to new subscribers): no new command
+            return
+        self._last_trajectory = key
         start = None if stamp_ns == 0 else stamp_ns - self._origin_ns
         trajs = {}
         for i, j in enumerate(joints):
@@ -719,91 +704,54 @@ class ControllerNode(Node):
                 "target": float(st.target), "error": float(st.error), "motion_enabled": st.motion_enabled,
                 "accepted": st.accepted, "refused": st.refused, "last_refusal": st.last_refusal}
 
-    def _control(self, ax: _Axis, ns: int, y: float, p1: float, p2: float, stale: str = "",
-                 detail: str = "") -> None:
+    def _control(self, ax: _Axis, ns: int, y: float, p1: float, p2: float,
+                 stale: InputFault | None = None, detail: str = "") -> None:
         """Compute and publish the command answering the sample stamped ``ns``.
 
-        ``stale``: '' or the kind of stale input ('stale sensor', 'stale pressure'); then 0 A.
-        Nothing goes out before the plant's clock_mode is known to agree (``_plant_agrees``).
+        ``stale``: None or the kind of stale input (``InputFault.STALE_SENSOR``/``STALE_PRESSURE``,
+        ``detail`` for the log); then 0 A. The step itself is ``AxisSupervisor.step``; here: the
+        plant's mode (nothing goes out before it is known to agree, ``_plant_agrees``), the time base,
+        logging and publishing (SPEC 8).
         """
         if not self._plant_agrees():
             return
         ax.answered_ns = max(ax.answered_ns, ns)
         t_ref = ns - (self._origin_ns or 0)
+        sup = ax.sup
         if self.clock_mode == "lockstep" and t_ref % self.period_ns:
-            ax.off_grid += 1  # the plant's period is not 1/rate_hz: the loop is not the offline one
-            if ax.off_grid == 1:
+            sup.counters.off_grid_samples += 1  # the plant's period is not 1/rate_hz: not the offline loop
+            if sup.counters.off_grid_samples == 1:
                 self.get_logger().warning(f"{ax.name}: sample stamp {ns} ns is not a multiple of the "
                                           f"control period {self.period_ns} ns: the plant's clock_mode or "
                                           "period is not this node's (set clock_mode and rate_hz = "
                                           "1/period_s of the plant)")
-        bad = stale
-        if not bad and not (math.isfinite(y) and math.isfinite(p1) and math.isfinite(p2)):
-            bad, detail = "non-finite measurement", f"position {y!r}, p1 {p1!r}, p2 {p2!r}"
-            ax.rejected += 1
-            ax.rejected_nonfinite += 1
-        elif not bad and not (ax.y_lo <= y <= ax.y_hi and PRESSURE_RANGE_PA[0] <= p1 <= PRESSURE_RANGE_PA[1]
-                              and PRESSURE_RANGE_PA[0] <= p2 <= PRESSURE_RANGE_PA[1]):
-            bad = "implausible measurement"
-            detail = (f"position {y!r} (plausible {ax.y_lo:g}..{ax.y_hi:g}), p1 {p1!r}, p2 {p2!r} (plausible "
-                      f"{PRESSURE_RANGE_PA[0]:g}..{PRESSURE_RANGE_PA[1]:g} Pa)")
-            ax.rejected += 1
-            ax.rejected_range += 1
-        ref = vel = None
-        if not bad:
-            if self._early_trajectories:
-                early, self._early_trajectories = self._early_trajectories, []
-                for m in early:
-                    self._on_trajectory(m)
-            self.refs.begin_step(ax.name, t_ref, y)
-            refusals = self.refs.take_refusals()
-            if refusals:
-                self._report(refusals)
-        if ax.ref.started:
-            ref, vel = ax.ref.preview(t_ref)
-            if ref.min() < ax.y_min or ref.max() > ax.y_max:
-                ref = np.clip(ref, ax.y_min, ax.y_max)
-                ax.clipped += 1
-                if ax.clipped == 1:
-                    self.get_logger().warning(f"{ax.name}: reference outside the axis limits [{ax.y_min}, "
-                                              f"{ax.y_max}] clipped (counted in diagnostics)")
-        if bad:
-            u = 0.0
-            ax.need_reset = True
-            if ax.bad != bad:
-                if bad.startswith("stale"):
-                    ax.stale += 1
-                ax.bad = bad
-                self.get_logger().error(f"{ax.name}: {bad} ({detail}): valve command 0 A until the data "
-                                        "is good")
-                self._publish_diagnostics(ns)
-        else:
-            if ax.need_reset:
-                ax.ctrl.reset(y, p1, p2)  # bumpless (re)start from the current measurement
-                ax.need_reset = False
-                ax.resets += 1
-                if ax.bad:
-                    self.get_logger().info(f"{ax.name}: data good again, controller re-initialised from the "
-                                           "measurement, control resumed")
-                    ax.bad = ""
-                    self._publish_diagnostics(ns)
-            u = ax.ctrl.step(y, p1, p2, ref)
-            d = ax.ctrl.diagnostics
-            ax.last_diag = d
-            st = float(d.get("solve_time_s", 0.0))
-            ax.solve_sum += st
-            ax.solve_max = max(ax.solve_max, st)
-            if st > self.period_ns * 1e-9 and self.clock_mode == "lockstep":
-                ax.deadline_misses += 1  # (real time: counted from the response time in _tick)
-            if not math.isfinite(u):
-                ax.nonfinite_out += 1
-                u = 0.0
-            ax.steps += 1
-        ax.last_u = u
-        self._publish(ax, ns, u, ref, vel)
+        if self._early_trajectories and stale is None and sup.judge(y, p1, p2)[0] is None:
+            early, self._early_trajectories = self._early_trajectories, []
+            for m in early:   # real time: now that the stamp origin is known (before begin_step)
+                self._on_trajectory(m)
+        res = sup.step(t_ref, y, p1, p2, stale, detail, lambda ev: self._on_step_event(ax, ns, ev))
+        self._publish(ax, ns, res.u, res.ref, res.velocity)
         self._publish_status(ax)
         self.step_count += 1
         if self.clock_mode == "lockstep" and self.step_count % DIAG_EVERY_STEPS == 0:
+            self._publish_diagnostics(ns)
+
+    def _on_step_event(self, ax: _Axis, ns: int, ev: Event) -> None:
+        """Log (and report) an event of ``AxisSupervisor.step`` when it happens, so /diagnostics
+        published for it shows the counters of that moment."""
+        kind = ev.kind
+        if kind is EventKind.REFUSALS:
+            self._report(ev.refusals)
+        elif kind is EventKind.CLIPPED_FIRST_TIME:
+            self.get_logger().warning(f"{ax.name}: reference outside the axis limits [{ax.sup.y_min}, "
+                                      f"{ax.sup.y_max}] clipped (counted in diagnostics)")
+        elif kind is EventKind.ENTERED_BAD:
+            self.get_logger().error(f"{ax.name}: {ev.fault.value} ({ev.detail}): valve command 0 A until "
+                                    "the data is good")
+            self._publish_diagnostics(ns)
+        elif kind is EventKind.RECOVERED:
+            self.get_logger().info(f"{ax.name}: data good again, controller re-initialised from the "
+                                   "measurement, control resumed")
             self._publish_diagnostics(ns)
 
     def _publish(self, ax: _Axis, ns: int, u: float, ref: np.ndarray | None, vel: float | None) -> None:
@@ -824,7 +772,7 @@ class ControllerNode(Node):
             r.position[0] = float(ref[0])
             r.velocity[0] = vel
             self.pub_ref[a].publish(r)
-        z = ax.last_diag.get("z") if not ax.bad else None
+        z = ax.sup.last_diag.get("z") if ax.sup.fault is None else None
         if z is not None and len(z) == 4:
             e = self.msg_est[a]
             e.header.stamp.sec, e.header.stamp.nanosec = sec, nsec
@@ -843,13 +791,13 @@ class ControllerNode(Node):
                 continue  # nothing to answer yet
             age_s, age_p = now - ax.s_wall, now - ax.p_wall
             if age_s > self.stale_timeout_s or age_p > self.stale_timeout_s:
-                stale = "stale sensor" if age_s > self.stale_timeout_s else "stale pressure"
+                stale = InputFault.STALE_SENSOR if age_s > self.stale_timeout_s else InputFault.STALE_PRESSURE
                 # 0 A every tick (stamped with the last sample; no new answer) until fresh samples come
                 self._control(ax, max(ax.s_ns, 0), ax.y, ax.p1, ax.p2, stale,
                               f"no sample for {max(age_s, age_p):.3f} s")
                 continue
             if ax.s_ns <= ax.answered_ns:
-                ax.held += 1      # nothing new: the plant holds the last command
+                ax.sup.counters.no_new_sample_ticks += 1  # nothing new: the plant holds the last command
                 ax.waiting = True  # answer the sample when it arrives (_arrived)
                 continue
             if self.trigger == "arrival" and now - ax.s_wall < 0.5 / self.rate_hz:
@@ -863,17 +811,18 @@ class ControllerNode(Node):
 
     def _answer(self, ax: _Axis) -> None:
         """Real time: the command for the newest sample of ``ax``, with the timing statistics."""
-        if ax.answered_ns >= 0 and not ax.bad:
+        c = ax.sup.counters
+        if ax.answered_ns >= 0 and ax.sup.fault is None:
             gap = (ax.s_ns - ax.answered_ns) // self.period_ns - 1
             if gap > 0:
-                ax.skipped += gap
-                ax.deadline_misses += gap
+                c.skipped_samples += gap
+                c.deadline_misses += gap
         arrival = ax.s_wall
         self._control(ax, ax.s_ns, ax.y, ax.p1, ax.p2)
         resp = time.monotonic() - arrival
-        ax.response.add(resp)
+        c.response.add(resp)
         if resp * self.rate_hz > 1.0:
-            ax.deadline_misses += 1
+            c.deadline_misses += 1
 
     def _track_phase(self, ns: int) -> None:
         """Real time: mean arrival delay of the samples; (re-)align the timer phase to it."""
@@ -919,8 +868,8 @@ class ControllerNode(Node):
                         and not (self._mode_agreed or self._mode_assumed)):
                     self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2)  # held back for the plant's mode
                 elif ax.pending_ns > ax.answered_ns and now - ax.pending_wall > self.stale_timeout_s:
-                    which = "sensor" if ax.s_ns < ax.pending_ns else "pressure"
-                    self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2, f"stale {which}",
+                    which = InputFault.STALE_SENSOR if ax.s_ns < ax.pending_ns else InputFault.STALE_PRESSURE
+                    self._control(ax, ax.pending_ns, ax.y, ax.p1, ax.p2, which,
                                   f"incomplete sample set for {now - ax.pending_wall:.3f} s")
         if now - self._last_diag_wall >= (DIAG_WALL_PERIOD_S if self.clock_mode == "realtime" else 1.0):
             self._publish_diagnostics(max((ax.answered_ns for ax in self.ax.values()), default=0))
@@ -931,34 +880,13 @@ class ControllerNode(Node):
         if self.clock_mode == "realtime":
             ns = self.get_clock().now().nanoseconds
         statuses = []
+        realtime = self.clock_mode == "realtime"
         for ax in self.ax.values():
-            d = ax.last_diag
-            status = d.get("status", "ok")
-            if ax.bad:
-                level, msg = "ERROR", ax.bad + ": valve command 0 A"
-            elif ax.steps == 0:
-                level, msg = "WARN", "waiting for samples"
-            elif status not in ("ok", None) or ax.clipped or ax.nonfinite_out or ax.off_grid:
-                level, msg = "WARN", f"controller status {status}"
-            else:
-                level, msg = "OK", "ok"
+            level, msg = ax.sup.diagnostic_level()
+            traj = self._status_values(ax.ref.status(self._now_rel() or 0))
             statuses.append(cv.diagnostic_status(
                 f"controller_node/{ax.name}", f"drillarm/{ax.name}", level, msg,
-                {"controller": self.config.name, "kind": self.kind, "steps": ax.steps,
-                 "solve_time_s": float(d.get("solve_time_s", 0.0)),
-                 "solve_time_mean_s": ax.solve_sum / ax.steps if ax.steps else 0.0,
-                 "solve_time_max_s": ax.solve_max, "solver_status": str(d.get("qp_status", status)),
-                 "controller_status": str(status), "fallbacks": int(d.get("fallbacks", 0)),
-                 "deadline_misses": ax.deadline_misses, "rejected_inputs": ax.rejected,
-                 "rejected_nonfinite": ax.rejected_nonfinite, "rejected_out_of_range": ax.rejected_range,
-                 "stale_events": ax.stale, "reference_clipped": ax.clipped,
-                 "nonfinite_outputs": ax.nonfinite_out, "resets": ax.resets,
-                 "no_new_sample_ticks": ax.held, "late_answers": ax.late_answers,
-                 "skipped_samples": ax.skipped,
-                 "off_grid_samples": ax.off_grid, "last_command_A": float(ax.last_u),
-                 **{f"trajectory.{k}": v for k, v in self._status_values(
-                     ax.ref.status(self._now_rel() or 0)).items()},
-                 **(ax.response.summary("response_time") if self.clock_mode == "realtime" else {})}))
+                ax.sup.diagnostic_values(self.config.name, self.kind, traj, realtime)))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
         # lockstep: on change only, so the bag of a run is the same every time
         if self.clock_mode == "realtime":

@@ -115,7 +115,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .plant import Plant
-from .scenario_player import trajectory_messages
+from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
 from .sensors import DROPOUT_MODES, SensorParams
 
@@ -640,9 +640,9 @@ class PlantNode(Node):
         return out
 
     def _play_reference(self) -> None:
-        """Scenario player (SPEC 4.6): each new subscriber of /drillarm/trajectory gets the rest of the
-        scenario's reference from the plant's time, one trajectory per axis (stamp 0 = start now at the
-        start of the run; later the stamp of the plant's current sample)."""
+        """Scenario player (SPEC 4.6, drillarm_plant.scenario_player): each new subscriber of
+        /drillarm/trajectory gets the scenario's reference, one trajectory per axis (stamp 0 = start now
+        before the run; later stamped so that the points keep their plant times)."""
         if self.pub_traj is None or self.mode == "ended":
             return
         n = self.pub_traj.get_subscription_count()
@@ -650,11 +650,14 @@ class PlantNode(Node):
             self._traj_subs = n
             return
         self._traj_subs = n
-        t_ns = self.plant.t_ns if self.mode != "waiting" else 0
-        origin = 0 if self.clock_mode == "lockstep" else self.t0_wall_ns
-        for msg in trajectory_messages(self.plant.scenario, t_ns, origin):
+        if self.mode == "waiting":
+            msgs = trajectory_messages(self.plant.scenario)
+        else:
+            msgs = resend_messages(self.plant.scenario, self.clock_mode, self.t0_wall_ns)
+        for msg in msgs:
             self.pub_traj.publish(msg)
-        self.get_logger().info(f"scenario reference sent from t = {t_ns * 1e-9:.3f} s ({n} subscriber(s))")
+        self.get_logger().info(f"scenario reference sent at t = {self.plant.t_ns * 1e-9:.3f} s "
+                               f"({n} subscriber(s))")
 
     def _supervise(self) -> None:
         self._play_reference()

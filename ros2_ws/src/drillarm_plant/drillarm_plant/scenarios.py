@@ -131,30 +131,6 @@ class AxisScenario:
             prev = float(m.to)
         return tuple(pts)
 
-    def acceleration(self, t: float) -> float:
-        """Reference acceleration at ``t`` s (rad/s^2 or m/s^2): the second derivative of the quintic."""
-        prev = float(self.initial)
-        for m in self.moves:
-            if m.t0 < t < m.t1:
-                dur = m.t1 - m.t0
-                s = (t - m.t0) / dur
-                return (m.to - prev) * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s) / (dur * dur)
-            prev = m.to
-        return 0.0
-
-    def trajectory_from(self, t_ns: int) -> tuple[int, tuple[tuple[int, float, float, float], ...]]:
-        """What a scenario player sends at plant time ``t_ns`` (ns from the stamp origin): the start
-        (ns from the origin) and the points of the rest of the reference (SPEC 4.6). At 0 it is
-        :meth:`trajectory_points`; later (a controller that joined a running scenario) the first point
-        is the reference's position, velocity and acceleration at ``t_ns``, then the points after it."""
-        pts = self.trajectory_points()
-        if t_ns <= 0:
-            return 0, pts
-        t = t_ns / 1e9
-        p, v = self.reference(t)
-        head = (0, float(p), float(v), float(self.acceleration(t)))
-        return int(t_ns), (head, *((tp - t_ns, *rest) for tp, *rest in pts if tp > t_ns))
-
     @property
     def targets(self) -> tuple[float, ...]:
         """Every reference value the axis rests at (initial and each move's target)."""

@@ -6,9 +6,9 @@ starts the axis (first step: hold ``m.position``) and applies the trajectories w
 ``u = ctrl.step(m.position, m.p1, m.p2, ref)``; then ``plant.step(currents)``.
 
 The reference comes from the scenario the way the plant's scenario player sends it to
-controller_node (``AxisScenario.trajectory_from(0)``, one trajectory per axis, stamp 0 = start
-now) and is sampled by the same :mod:`drillarm_control.axis_reference` code as the node, so the
-ROS graph in lockstep reproduces this loop bit for bit. The simulator (:mod:`.simulate`), the
+controller_node before the run (``AxisScenario.trajectory_points``, one trajectory per axis,
+stamp 0 = start now) and is sampled by the same :mod:`drillarm_control.axis_reference` code as the
+node, so the ROS graph in lockstep reproduces this loop bit for bit. The simulator (:mod:`.simulate`), the
 tuner's objective (:mod:`.objective`) and the benchmarks all run this loop; they differ only in
 what their ``record`` hook keeps and when it stops the run.
 """
@@ -28,11 +28,10 @@ RecordHook = Callable[[int, dict, dict, dict], bool | None]
 """record(k, meas, refs, currents) after the controllers stepped, before the plant: True stops the run."""
 
 
-def scenario_trajectory(axis: str, axis_scenario, t_ns: int = 0) -> AxisTrajectory:
-    """What the scenario player sends for ``axis`` at plant time ``t_ns`` (0: the whole scenario)."""
-    start, pts = axis_scenario.trajectory_from(t_ns)
-    return AxisTrajectory(axis, None if start == 0 else start,
-                          tuple(TrajectoryPoint(t, p, v, a) for t, p, v, a in pts))
+def scenario_trajectory(axis: str, axis_scenario) -> AxisTrajectory:
+    """What the plant's scenario player sends for ``axis`` before the run (stamp 0 = start now)."""
+    return AxisTrajectory(axis, None, tuple(TrajectoryPoint(t, p, v, a) for t, p, v, a in
+                                            axis_scenario.trajectory_points()))
 
 
 class ClosedLoop:
