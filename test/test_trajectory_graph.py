@@ -195,7 +195,8 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     refs = graph.collect(topics.reference(a), MESSAGE_TYPES["reference"], qos.LOOP)
     sens = graph.collect(topics.sensor(a), MESSAGE_TYPES["sensor"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
-                      {**scenario_controller_params("paper_slew"), "controller": "pltv_mpc"})
+                      {**scenario_controller_params("paper_slew"), "controller": "pltv_mpc",
+                       "trajectory.max_age_s": 0.5})   # the machine's default, not a scenario replay's
     assert graph.wait_for_publishers([topics.valve_current(a)], 1, 180, alive=[ctrl]), ctrl.output()
     duration = 7.0
     plant = start_node("drillarm_plant", "plant_node",
