@@ -240,12 +240,19 @@ def realtime_shortfall(bag: Path, axes) -> str:
     """'' when the controller kept up with the realtime loop (SPEC 9.2), else why not (its own
     /diagnostics: deadline misses of the samples it saw). Tracking assertions of a realtime test
     presuppose a machine that runs the loop; safety is asserted whatever this says."""
-    worst = []
+    last = {}
     for a in axes:
         vals = diag_values(bag, f"controller_node/{a}")
         if not vals:
             return f"{a}: no controller diagnostics in the bag"
-        v = vals[-1][2]
+        last[a] = vals[-1][2]
+    return shortfall_of(last)
+
+
+def shortfall_of(last: Mapping[str, Mapping[str, str]]) -> str:
+    """The verdict of :func:`realtime_shortfall` from the controller's last diagnostics values per axis."""
+    worst = []
+    for a, v in last.items():
         seen = int(v.get("steps", 0)) + int(v.get("skipped_samples", 0))
         share = int(v.get("deadline_misses", 0)) / max(seen, 1)
         if share > MAX_MISS_SHARE:

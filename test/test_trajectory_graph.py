@@ -28,7 +28,7 @@ from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.simulate import simulate
-from faultkit import DU_MAX, MAX_MISS_SHARE
+from faultkit import DU_MAX, shortfall_of
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.slow]
 
@@ -55,17 +55,13 @@ def _status(msgs) -> list[tuple[int, str, dict[str, str]]]:
 
 def _shortfall(diag, axes) -> str:
     """Why a realtime run cannot be judged for tracking (SPEC 9.2): the controller's own deadline misses."""
-    worst = []
+    last = {}
     for a in axes:
         st = rosgraph.diagnostic_statuses(diag, f"controller_node/{a}")
         if not st:
             return f"{a}: no controller diagnostics"
-        v = st[-1][2]
-        seen = int(v.get("steps", 0)) + int(v.get("skipped_samples", 0))
-        share = int(v.get("deadline_misses", 0)) / max(seen, 1)
-        if share > MAX_MISS_SHARE:
-            worst.append(f"{a} missed {100 * share:.0f} % of {seen} deadlines")
-    return ", ".join(worst) + ": this machine did not run the 1 kHz loop in real time" if worst else ""
+        last[a] = st[-1][2]
+    return shortfall_of(last)
 
 
 def readme_message():
