@@ -396,6 +396,18 @@ class Graph:
             raise TimeoutError(f"get_parameters on {node_name} did not answer")
         return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values, strict=True)}
 
+    def describe_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
+        """DescribeParameters on ``node_name`` (what ``ros2 param describe`` shows): name -> descriptor."""
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node_name)
+        if not self._wait_services(client, timeout_s):
+            raise TimeoutError(f"parameter services of {node_name} not available")
+        fut = client.describe_parameters(list(names))
+        if not self.spin_until(fut.done, timeout_s):
+            raise TimeoutError(f"describe_parameters on {node_name} did not answer")
+        return dict(zip(names, fut.result().descriptors, strict=True))
+
     def _wait_services(self, client, timeout_s: float) -> bool:
         return self.spin_until(client.services_are_ready, timeout_s)
 

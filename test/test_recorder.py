@@ -320,6 +320,31 @@ def test_sigkill_keeps_complete_chunks(pubgraph, domain, tmp_path):
     assert stamps[:n1] == [k * PERIOD_NS for k in range(n1)]
 
 
+def test_parameters_are_described_and_fixed_at_start(domain, tmp_path):
+    """What `ros2 param describe` / `set` show on a running recorder: every parameter has a description
+    (from RecorderParams' schema), and a run-time set is refused (out_dir used to report success and do
+    nothing)."""
+    from dataclasses import fields
+
+    from drillarm_bringup.recorder_node import RecorderParams
+
+    rec = RecorderProcess(tmp_path, domain, "run_params")
+    rec.wait_log("recording")
+    g = rosgraph.Graph(domain, name="recorder_params_probe")
+    try:
+        names = [f.name for f in fields(RecorderParams)]
+        desc = g.describe_parameters(f"/{rec.node_name}", names)
+        for n in names:
+            assert len(desc[n].description) > 10 and desc[n].read_only, (n, desc[n])
+        assert desc["period_s"].floating_point_range[0].to_value == 10.0
+        assert "one of: none, zstd, lz4" in desc["compression"].additional_constraints
+        (res,) = g.set_parameters(f"/{rec.node_name}", {"out_dir": str(tmp_path / "elsewhere")})
+        assert not res.successful and "read-only" in res.reason, res.reason
+    finally:
+        g.close()
+        rec.stop(signal.SIGINT)
+
+
 def test_existing_bag_is_never_overwritten(domain, tmp_path):
     bag = tmp_path / "bags" / "taken"
     bag.mkdir(parents=True)

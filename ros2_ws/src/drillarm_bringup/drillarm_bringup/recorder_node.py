@@ -59,10 +59,11 @@ from __future__ import annotations
 import struct
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from drillarm_msgs_py import conversions, qos, topics, types
+from drillarm_msgs_py.schema import setting
 
 from .bag import BagWriter
 
@@ -77,33 +78,32 @@ _STAMP_BE = struct.Struct(">iI").unpack_from
 
 @dataclass(frozen=True)
 class RecorderParams:
-    """ROS parameters of recorder_node (SI units)."""
+    """ROS parameters of recorder_node (SI units), one schema (drillarm_msgs_py.schema): all fixed at
+    start (read-only: a bag's folder, topics and chunking cannot change while it is written)."""
 
-    out_dir: str = "runs"
-    """Folder that receives the bag folder."""
-    name: str = ""
-    """Bag folder name; '' -> ``drillarm_<YYYYmmdd-HHMMSS>``."""
-    axes: tuple[str, ...] = topics.AXES
-    """Axes whose topics are recorded."""
-    scenario: str = ""
-    controller: str = ""
-    mode: str = ""
-    """Run description (lockstep|realtime), stored in the bag so it is self-describing."""
-    period_s: float = 0.001
-    """Expected sample period in s for gap counting; 0 -> the smallest stamp step seen."""
-    chunk_size_kib: int = 256
-    """MCAP chunk size, KiB (uncompressed)."""
-    flush_period_s: float = 1.0
-    """Wall-clock period in s of forced chunk flushes (bounds the loss on SIGKILL)."""
-    diagnostics_period_s: float = 1.0
-    """Wall-clock period in s of the recorder's /diagnostics status."""
-    compression: str = "none"
-    """MCAP chunk compression: none | zstd | lz4."""
-    history_depth: int = 10000
-    """Depth of the recorder's reader queues, messages per topic (see ``reader_qos``)."""
-    poll_period_s: float = 0.005
-    """Wall-clock period in s of taking the queued messages (at most history_depth per topic
-    may arrive in between)."""
+    out_dir: str = setting("runs", "folder that receives the bag folder")
+    name: str = setting("", "bag folder name; empty = drillarm_<YYYYmmdd-HHMMSS>; an existing folder is "
+                        "never overwritten (exit 2)")
+    axes: tuple[str, ...] = setting(topics.AXES, "axes whose topics are recorded (slew, pitch)")
+    scenario: str = setting("", "run description stored in the bag; empty = learned from plant_node's "
+                            "/diagnostics")
+    controller: str = setting("", "run description stored in the bag; empty = learned from controller_node's "
+                              "/diagnostics")
+    mode: str = setting("", "clock mode stored in the bag; empty = learned from the plant", choices=(
+        "", "lockstep", "realtime"))
+    period_s: float = setting(0.001, "expected sample period for gap counting; 0 = the smallest stamp step "
+                              "seen", unit="s", range=(0.0, 10.0))
+    chunk_size_kib: int = setting(256, "MCAP chunk size (uncompressed)", unit="KiB", range=(1, 1 << 20))
+    flush_period_s: float = setting(1.0, "wall-clock period of forced chunk flushes (bounds what a SIGKILL "
+                                    "loses)", unit="s", range=(0.01, 3600.0))
+    diagnostics_period_s: float = setting(1.0, "wall-clock period of the recorder's /diagnostics status",
+                                          unit="s", range=(0.01, 3600.0))
+    compression: str = setting("none", "MCAP chunk compression", choices=("none", "zstd", "lz4"))
+    history_depth: int = setting(10000, "depth of the reader queues, messages per topic (reader_qos)",
+                                 unit="messages", range=(1, 10_000_000))
+    poll_period_s: float = setting(0.005, "wall-clock period of taking the queued messages (at most "
+                                   "history_depth per topic may arrive in between)", unit="s",
+                                   range=(1e-4, 1.0))
 
     def validate(self) -> None:
         for a in self.axes:
@@ -274,13 +274,9 @@ def _unused_callback(_data: bytes) -> None:
 
 
 def _declare_params(node) -> RecorderParams:
-    d = RecorderParams()
-    vals = {}
-    for k, v in asdict(d).items():
-        default = list(v) if isinstance(v, tuple) else v
-        vals[k] = node.declare_parameter(k, default).value
-    vals["axes"] = tuple(vals["axes"])
-    p = RecorderParams(**vals)
+    from drillarm_msgs_py.node_support import declare_group
+
+    p = declare_group(node, "", RecorderParams)
     p.validate()
     return p
 

@@ -77,6 +77,10 @@ def coerce(cls, name: str, value: Any) -> Any:
         if not isinstance(value, str):
             raise ValueError(f"{name} must be a string, got {value!r}")
         return value
+    if typ == tuple[str, ...]:
+        if not isinstance(value, list | tuple) or any(not isinstance(v, str) for v in value):
+            raise ValueError(f"{name} must be a list of strings, got {value!r}")
+        return tuple(value)
     if typ == tuple[int, ...]:
         if not isinstance(value, list | tuple) or any(isinstance(v, bool) or not isinstance(v, int)
                                                       for v in value):
@@ -131,7 +135,8 @@ def descriptor(cls, name: str, full_name: str | None = None):
     d = ParameterDescriptor(name=full_name or name, description=text, read_only=spec.read_only,
                             dynamic_typing=False)
     d.type = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-              float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}.get(
+              float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+              tuple[str, ...]: ParameterType.PARAMETER_STRING_ARRAY}.get(
         typ, ParameterType.PARAMETER_INTEGER_ARRAY)
     if spec.range is not None:
         lo, hi = spec.range
@@ -153,7 +158,7 @@ def markdown_table(cls, prefix: str = "", defaults=None) -> str:
     for f in fields(cls):
         spec = spec_of(f)
         typ = types[f.name]
-        tname = getattr(typ, "__name__", "int[]") if typ != tuple[int, ...] else "int[]"
+        tname = {tuple[int, ...]: "int[]", tuple[str, ...]: "string[]"}.get(typ) or typ.__name__
         v = getattr(base, f.name)
         shown = f"{v:g}" if isinstance(v, float) else (str(v).lower() if isinstance(v, bool) else repr(v)
                                                         if isinstance(v, str) else str(list(v))
