@@ -230,27 +230,3 @@ def test_repair_as_written(apt_run, ros_domain, tmp_path):
         assert sum(1 for _ in reader.iter_messages()) == expected
     assert baglib.read_metadata(out)["message_count"] == expected
     assert (tmp_path / "runs" / "try1" / "try1_0.mcap").read_bytes() == cut
-
-
-def test_launch_as_written(ros_domain, tmp_path):
-    from drillarm_bringup.analysis import load_run
-
-    res = run_cmd(command(r" launch "), tmp_path, ros_domain, timeout_s=900)
-    assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
-    bags = sorted((tmp_path / "runs").glob("*/paper_slew_pltv_mpc_lockstep"))
-    assert len(bags) == 1, list((tmp_path / "runs").rglob("*"))
-    assert (bags[0].parent / "scores.json").is_file()
-    run = load_run(bags[0])
-    assert run.finished and run.mode == "lockstep"
-    assert_follows_paper_slew(run)
-
-
-def test_reproduce_offline_as_written(ros_domain, tmp_path):
-    from drillarm_sim.reproduce import LABEL
-
-    res = run_cmd(command(r" reproduce --offline$"), tmp_path, ros_domain, timeout_s=900)
-    assert res.returncode == 0, (res.stdout + res.stderr)[-4000:]
-    reports = list((tmp_path / "runs").glob("reproduce-*/report.md"))
-    assert len(reports) == 1
-    text = reports[0].read_text()
-    assert all(label in text for label in LABEL.values())

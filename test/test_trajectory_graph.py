@@ -138,7 +138,11 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
                 if not any(int(v["accepted"]) == i + 1 and v["in_position"] == "True" for _, _, v in new):
                     return False
             return True
-        if not graph.spin_until(arrived, 120, alive=[ctrl, plant]):
+        # realtime: the move takes its planned time on the wall clock; three times that plus 15 s for the
+        # settling and the messages, then the run is judged (a machine that cannot run the loop is skipped)
+        prev_goal = goals[i - 1] if i else {a: cv.named_vector_values(truth[a][-1])["position"] for a in axes}
+        t_move = max(1.875 * abs(hole[a] - prev_goal[a]) / default_motion(a).max_velocity for a in axes)
+        if not graph.spin_until(arrived, 300 if mode == "lockstep" else 3 * t_move + 15, alive=[ctrl, plant]):
             short = _shortfall(diag, axes) if mode == "realtime" else ""
             for a in axes:   # safety whatever the machine: no runaway from the hole
                 y = cv.named_vector_values(truth[a][-1])["position"]
