@@ -12,8 +12,10 @@ seconds later (imports, JIT warm-up), when the plant has long centred the valve.
   valve re-engages; afterwards commands that reach the plant within one of its periods (late
   answers, a stalled process on a loaded machine) give the valve several steps at once, rarely
   (counted and reported);
-- it tracks the scenario's reference at the plant's current time t_k (realtime: from the
-  plant's announced stamp origin), not the scenario from its start. Lockstep: it settles on it
+- its reference starts where the arm is (the new controller holds its first measurement) and goes,
+  within the motion limits, to the scenario's at the plant's current time t_k (the plant re-sends
+  the scenario to the new subscriber; SPEC 4.6), not to the scenario from its start. Lockstep: it
+  settles on it
   (0.2 s within SETTLE). Realtime: it recovers, the error is back below ``RUNAWAY_BOUND`` (a tenth
   of the move) at the end; whether it settles depends on the scheduler of a loaded machine and is
   reported, not asserted.
@@ -25,6 +27,7 @@ import time
 
 import numpy as np
 import pytest
+from drillarm_control.motion import default_motion
 from drillarm_plant.scenarios import load_scenario
 from faultkit import (
     DU_MAX,
@@ -80,7 +83,6 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
     data = load(bag)
     plant_diag = last_diag(bag, "plant_node")
     overruns = int(plant_diag["overruns"])  # periods a stalled plant process gave up (realtime)
-    origin = int(plant_diag["stamp_origin_ns"])
     m = re.search(r"complete commands for t = ([0-9.]+) s: lockstep resumed", plant.output())
     resumed_at = float(m.group(1)) if m else None
     assert (resumed_at is not None) == (mode == "lockstep"), plant.output()[-2000:]
@@ -124,13 +126,21 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         # on the wall clock (realtime, free run) after the soft start, commands that reach the plant in
         # one of its periods (late answers, a stalled process on a loaded machine) make the valve take
         # several controller steps at once: counted in `big`, not asserted
-        # the reference it tracks is the scenario's at the plant's t_k (not the scenario's start)
+        # the new controller starts its reference where the arm is (it holds its first measurement) and,
+        # from the scenario the plant re-sent, goes to the scenario's reference within the motion limits
+        # (SPEC 4.6): the reference never jumps, and it ends on the scenario's
         st_r, _, ref_msgs = raw_series(bag, f"/drillarm/{a}/reference")
-        r_first = next(m.position[0] for s, m in zip(st_r, ref_msgs, strict=True) if s == st_new[0])
+        r_new = np.array([m.position[0] for s, m in zip(st_r, ref_msgs, strict=True) if s >= st_new[0]])
         t_first = float(ax.t[first_k])
-        t_plant = (int(st_new[0]) - origin) * 1e-9 if mode == "realtime" else t_first  # the plant's t_k
-        r_expect = float(sc.axes[a].reference(t_plant)[0])
-        assert r_first == pytest.approx(r_expect, abs=1e-9), (a, t_first, r_first, r_expect)
+        y_first = float(ax.y_meas[first_k])
+        assert abs(r_new[0] - y_first) <= 1e-3, (a, t_first, r_new[0], y_first)
+        # at most one period at the speed limit, plus the position tolerance: a re-sent scenario that meets
+        # the reference within it is taken as it is (SPEC 4.6)
+        motion = default_motion(a)
+        bound = motion.max_velocity * 1e-3 * (1 + 1e-6) + motion.position_tolerance
+        assert np.max(np.abs(np.diff(r_new))) <= bound, f"{a}: reference jumped"
+        r_end = float(sc.axes[a].reference(float(ax.t[-1]))[0])
+        assert r_new[-1] == pytest.approx(r_end, abs=1e-9), (a, r_new[-1], r_end)
         e = np.abs(ax.r - ax.y)
         i_settle = next((i for i in range(first_k, e.size) if np.all(e[i:i + 200][np.isfinite(e[i:i + 200])]
                                                                        < SETTLE[a])), None)

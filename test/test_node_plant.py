@@ -158,9 +158,11 @@ def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node
     applied = [v["applied_current"] for _, v in truth]
     assert applied[1:101] == [0.005] * 100
     assert applied[101:401] == [0.0] * 300       # valve centred after the loss, free run goes on
-    # commands again: held as they come (the first may miss a free-run tick), then lockstep
+    # commands again: held as they come, then lockstep. How many free-run ticks pass before the first
+    # one is applied is the test process's latency on the wall clock (reported, not asserted: SPEC 9.2)
     j = applied.index(-0.003)
-    assert 401 <= j <= 420 and set(applied[401:j]) <= {0.0} and applied[j:] == [-0.003] * (800 - j)
+    assert 401 <= j < 800 - 100 and set(applied[401:j]) <= {0.0} and applied[j:] == [-0.003] * (800 - j)
+    print(f"first command after the outage applied {j - 401} free-run periods late")
     vel = [v["velocity"] for _, v in truth]
     assert vel[100] > 0 and abs(vel[400]) < 0.1 * vel[100]   # the arm stopped in free run
     assert vel[-1] < 0                                       # and follows the controller again

@@ -407,10 +407,14 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
         return start_s
     # a start in the past
     abs_ns = [start_ns + p.t_ns for p in traj.points]
-    if abs_ns[-1] <= now_ns:
-        raise TrajectoryRefused(f"{traj.joint}: the trajectory ended "
-                                f"{(now_ns - abs_ns[-1]) / NS_PER_S:.3f} s ago")
     here = timeline.state(now_s)
+    if abs_ns[-1] <= now_ns:   # it has ended: its last point is where the arm should be
+        if abs(final - here.position) <= jump_tolerance and here.velocity == 0.0:
+            return now_s        # the reference is there already: nothing changes
+        seg = plan_move(now_s, here, final, limits)
+        check_segments(traj.joint, [seg], limits)
+        timeline.replace_from(now_s, [Piece(seg.t0, seg.t1, seg)], final)
+        return now_s
     pieces = _pieces_from(traj, start_ns, timeline.state(_ns_to_s(start_ns)))
     if abs(_value_at(pieces, now_s, final) - here.position) <= jump_tolerance:
         pieces = [Piece(max(pc.start, now_s), pc.end, pc.segment) for pc in pieces if pc.end > now_s]

@@ -600,19 +600,22 @@ class PlantNode(Node):
 
     def _ramped(self, currents: dict[str, float]) -> dict[str, float]:
         """Soft start after a centring: the applied current may rise (or change sign) by at most
-        REENGAGE_DU_A per period, for REENGAGE_PERIODS after the first new command; moving
-        towards 0 A is never limited. A restarted or returning controller cannot jump the valve,
-        even when its first answers come late and the plant applies only the latest."""
+        REENGAGE_DU_A per period, for REENGAGE_PERIODS after the first new command and until it has
+        caught up with the command; moving towards 0 A is never limited. A restarted or returning
+        controller cannot jump the valve, even when its first answers come late and the plant applies
+        only the latest."""
         out = dict(currents)
         k = self.plant.k
         for a in list(self._ramping):
+            prev = float(self.plant.applied_current[a])
             if a in self._fresh:
                 end = self._ramp_end.setdefault(a, k + REENGAGE_PERIODS)
-                if k >= end:
+                # ends once the valve has caught up with the command (a ramp cut short would let the next
+                # command jump the valve, e.g. when lockstep resumes in the middle of it)
+                if k >= end and abs(currents[a] - prev) <= REENGAGE_DU_A:
                     self._ramping.discard(a)
                     del self._ramp_end[a]
                     continue
-            prev = float(self.plant.applied_current[a])
             c = currents[a]
             if c == 0.0 or (c * prev >= 0.0 and abs(c) <= abs(prev)):
                 continue  # de-energising: at once
