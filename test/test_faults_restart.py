@@ -131,14 +131,16 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         # (SPEC 4.6): the reference never jumps, and it ends on the scenario's
         st_r, _, ref_msgs = raw_series(bag, f"/drillarm/{a}/reference")
         r_new = np.array([m.position[0] for s, m in zip(st_r, ref_msgs, strict=True) if s >= st_new[0]])
+        dt_new = np.diff(np.array([s for s in st_r if s >= st_new[0]], dtype=np.int64)) * 1e-9
         t_first = float(ax.t[first_k])
         y_first = float(ax.y_meas[first_k])
         assert abs(r_new[0] - y_first) <= 1e-3, (a, t_first, r_new[0], y_first)
         # at most one period at the speed limit, plus the position tolerance: a re-sent scenario that meets
         # the reference within it is taken as it is (SPEC 4.6)
         motion = default_motion(a)
-        bound = motion.max_velocity * 1e-3 * (1 + 1e-6) + motion.position_tolerance
-        assert np.max(np.abs(np.diff(r_new))) <= bound, f"{a}: reference jumped"
+        # (per message: a realtime controller that skipped samples answers several periods later)
+        bound = motion.max_velocity * np.maximum(dt_new, 1e-3) * (1 + 1e-6) + motion.position_tolerance
+        assert np.all(np.abs(np.diff(r_new)) <= bound), f"{a}: reference jumped"
         r_end = float(sc.axes[a].reference(float(ax.t[-1]))[0])
         assert r_new[-1] == pytest.approx(r_end, abs=1e-9), (a, r_new[-1], r_end)
         e = np.abs(ax.r - ax.y)

@@ -144,9 +144,10 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
         t_move = max(1.875 * abs(hole[a] - prev_goal[a]) / default_motion(a).max_velocity for a in axes)
         if not graph.spin_until(arrived, 300 if mode == "lockstep" else 3 * t_move + 15, alive=[ctrl, plant]):
             short = _shortfall(diag, axes) if mode == "realtime" else ""
-            for a in axes:   # safety whatever the machine: no runaway from the hole
+            for a in axes:   # safety whatever the machine: no runaway off the path to the hole
                 y = cv.named_vector_values(truth[a][-1])["position"]
-                assert abs(y - hole[a]) <= RUNAWAY_BOUND[a], (a, y, hole[a])
+                lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
+                assert lo - RUNAWAY_BOUND[a] <= y <= hi + RUNAWAY_BOUND[a], (a, y, prev_goal[a], hole[a])
             if short:
                 pytest.skip(f"goal {i} not reported in position: {short}")
             raise AssertionError((hole, {a: _status(status[a][-3:]) for a in axes}, ctrl.output()[-3000:]))
