@@ -48,6 +48,32 @@ SETTLE = {"slew": 1e-3, "pitch": 2e-4}
 """Settled: |r - y| below this (rad, m)."""
 
 
+def _assert_lockstep_resumption(a, ax, st_new, u_new, resumed_at: float) -> None:
+    """From the command that resumed lockstep on, every command is applied for its own period, so no
+    step at the valve exceeds du_max. The step into that period is bounded by the commands between:
+    in the free run before it the plant applied the latest command each period, and commands it
+    never applied (two arrived within one period) make the step the sum of their du_max steps."""
+    ns_res = int(round(resumed_at * 1e9 / 1e3)) * 1000  # the log prints microseconds
+    i_res = int(np.argmin(np.abs(st_new - ns_res)))
+    assert abs(int(st_new[i_res]) - ns_res) <= 1000, f"{a}: no command answers t = {resumed_at} s"
+    c_res = u_new[i_res]
+    k0 = int(np.searchsorted(ax.t, resumed_at))
+    near = [k for k in range(max(k0 - 2, 1), min(k0 + 3, ax.u_applied.size)) if ax.u_applied[k] == c_res]
+    if not near:  # the soft start still limits it: every step is a ramp step of at most du_max
+        d = _steps(ax.u_applied[max(k0 - 2, 0):])
+        assert d.max() <= DU_MAX + 1e-12, f"{a}: applied current jump {d.max() * 1e3:.3f} mA in the ramp"
+        return
+    j = near[0]
+    d_lock = _steps(ax.u_applied[j:])
+    assert d_lock.max() <= DU_MAX + 1e-12, f"{a}: applied current jump {d_lock.max() * 1e3:.3f} mA"
+    prev = ax.u_applied[j - 1]
+    same = np.flatnonzero(u_new[:i_res] == prev)  # the command applied in the last free-run period
+    n_between = i_res - int(same[-1]) if same.size else 1
+    step = abs(c_res - prev)
+    assert step <= n_between * DU_MAX + 1e-12, (
+        f"{a}: {step * 1e3:.3f} mA into lockstep after {n_between} commands of at most du_max")
+
+
 def _steps(u: np.ndarray) -> np.ndarray:
     """|u_(k+1) - u_k|, with a step to exactly 0 A (a centring) counted as 0."""
     d = np.abs(np.diff(u))
@@ -120,9 +146,7 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         ramp = d_applied[on[0]:on[0] + 4]
         assert ramp.max() <= DU_MAX + 1e-12, (a, ramp)
         if resumed_at is not None:  # lockstep again: every command applied for its own period
-            k_res = int(np.searchsorted(ax.t, resumed_at))
-            d_lock = _steps(ax.u_applied[k_res:])
-            assert d_lock.max() <= DU_MAX + 1e-12, f"{a}: applied current jump {d_lock.max() * 1e3:.3f} mA"
+            _assert_lockstep_resumption(a, ax, st_new, u_new, resumed_at)
         # on the wall clock (realtime, free run) after the soft start, commands that reach the plant in
         # one of its periods (late answers, a stalled process on a loaded machine) make the valve take
         # several controller steps at once: counted in `big`, not asserted
