@@ -1,4 +1,4 @@
-"""LTV-MPC with OSQP (default) or the dense QP solver DAQP (SPEC 4.2; paper 3.1).
+"""LTV-MPC with the dense QP solver DAQP (default) or OSQP (SPEC 4.2; paper 3.1).
 
 Every period, at the ESO state x0 = [z1, z2, z3] and the last input u(k-1):
 
@@ -79,7 +79,7 @@ class MPCParams:
     max_iter: int = 1000
     """Iteration limit of the QP solver; reaching it counts as a failed solve (fallback)."""
     solver: str = SOLVERS[0]
-    """QP solver backend: 'osqp' (ADMM) or 'daqp' (dense dual active set), qp_backends.py."""
+    """QP solver backend: 'daqp' (dense dual active set, the default) or 'osqp' (ADMM), qp_backends.py."""
 
     def validate(self, prefix: str = "mpc") -> MPCParams:
         def bad(msg: str) -> None:

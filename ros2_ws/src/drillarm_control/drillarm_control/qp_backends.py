@@ -9,7 +9,7 @@ with the rows and the CSC pattern of :class:`drillarm_control.ltv_mpc.QPLayout`:
 Nc u bounds, Np y upper, Np y lower, s >= 0 (du rows first, the slack row last). Each backend
 takes the numbers as the solver wants them:
 
-* **daqp**: the first Nc rows and the last row are plain bounds of the variables, so
+* **daqp** (default): the first Nc rows and the last row are plain bounds of the variables, so
   they become DAQP's *simple bounds* (no row of A, no multiplication in the dual); the other
   Nc + 2 Np rows are the dense general constraints. H is dense (Nc + 1)^2. The workspace is set
   up once (``daqp.Model``); every period H, f, A and the bounds are updated in it. Every solve
@@ -19,7 +19,7 @@ takes the numbers as the solver wants them:
   these QPs most solves take one or two iterations from cold anyway. DAQP's own soft constraints are
   not used: they give every softened row its own slack, while SPEC 4.2 has one slack shared by
   all output limits, so the two QPs differ whenever an output limit is violated.
-* **osqp** (default): the sparse CSC data (fixed pattern, set up once, values updated every period),
+* **osqp**: the sparse CSC data (fixed pattern, set up once, values updated every period),
   warm-started from the shifted previous plan, fixed adaptive-rho interval (deterministic).
 
 A backend returns True only for a solution it certifies (DAQP exit flag 1, OSQP status
@@ -36,9 +36,10 @@ from numba import njit
 
 from . import kernels as K
 
-SOLVERS: tuple[str, ...] = ("osqp", "daqp")
-"""Values of the ``mpc.solver`` setting; the first is the default. OSQP stays the default: with
-DAQP the lockstep graph did not reproduce the offline simulator bit for bit (README, Benchmarks)."""
+SOLVERS: tuple[str, ...] = ("daqp", "osqp")
+"""Values of the ``mpc.solver`` setting; the first is the default. DAQP (cold-started) is the
+default: it solves these small dense QPs exactly and the whole step is faster (README, Benchmarks);
+OSQP is kept for comparison."""
 
 DAQP_INF = 1e30
 """DAQP's infinity (bounds at or beyond it are treated as absent), the same as OSQP's."""
