@@ -44,8 +44,9 @@ OSQP is kept for comparison."""
 DAQP_INF = 1e30
 """DAQP's infinity (bounds at or beyond it are treated as absent), the same as OSQP's."""
 DAQP_PRIMAL_TOL = 1e-9
-"""Largest accepted constraint violation, in the row's units (mA for du/u rows, rad or m for y rows);
-far below anything that matters (du is rounded to the valve's resolution, y limits are mm/mrad wide)."""
+"""Largest accepted constraint violation: in mA for the du bounds, and for the general rows in the
+units of the row scaled to unit norm (``scatter_dense``), i.e. at most ~4e-9 mA on a u row and
+~1e-12 rad or m on a y row; far below anything that matters (y limits are mm/mrad wide)."""
 DAQP_DUAL_TOL = 1e-12
 """Smallest multiplier counted as negative (DAQP's default)."""
 
@@ -55,8 +56,9 @@ def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
     """OSQP-form CSC data -> DAQP's dense form (in place, no allocation).
 
     h: (n, n) symmetric from the upper triangle in ``px``; ag: (m - nc - 1, n) general rows
-    (OSQP rows nc .. m-2: the u and y rows); bu/bl: n simple bounds (du rows 0..nc-1, then the
-    slack row m-1) followed by the general rows' bounds. Row blocks: ``ltv_mpc.QPLayout.rows``
+    (OSQP rows nc .. m-2: the u and y rows), each divided by its 2-norm; bu/bl: n simple bounds
+    (du rows 0..nc-1, then the slack row m-1) followed by the general rows' bounds, divided by
+    the same norms. Row blocks: ``ltv_mpc.QPLayout.rows``
     (du rows first and the slack row last, so nc = n - 1 and m = l.size fix the split).
     """
     n = h.shape[0]
@@ -79,8 +81,22 @@ def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
     bu[nc] = uv[m - 1]
     bl[nc] = lv[m - 1]
     for r in range(nc, m - 1):
-        bu[n + r - nc] = uv[r]
-        bl[n + r - nc] = lv[r]
+        i = r - nc
+        # each general row scaled to unit 2-norm (bounds with it; an infinite bound stays infinite):
+        # the y rows are ~1e-7 on du and 1e-3 on the slack, and unscaled DAQP declared such a
+        # QP infeasible (a measurement beyond y_max) although the slack makes every QP feasible
+        nrm = 0.0
+        for col in range(n):
+            nrm += ag[i, col] * ag[i, col]
+        nrm = np.sqrt(nrm)
+        if nrm > 0.0:
+            for col in range(n):
+                ag[i, col] /= nrm
+        else:
+            nrm = 1.0
+        u_r, l_r = uv[r], lv[r]
+        bu[n + i] = u_r / nrm if u_r < DAQP_INF else u_r
+        bl[n + i] = l_r / nrm if l_r > -DAQP_INF else l_r
 
 
 class QPBackend:
