@@ -306,7 +306,7 @@ def _cfg(**slew_mpc):
 
 @pytest.mark.parametrize("data, why", [
     (_cfg(Np=5, Nc=8), "Nc must be <= Np"),
-    (_cfg(R=-1.0), "weight R"),
+    (_cfg(R=-1.0), r"R must be in \[0, "),
     (_cfg(du_max=0.0), "du_max"),
     (_cfg(Np=2.5), "integer"),
     (_cfg(bogus=1), "unknown key"),

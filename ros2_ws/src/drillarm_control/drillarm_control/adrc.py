@@ -19,10 +19,13 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 
 from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
 from .deadzone import DeadZoneCompensator
 from .eso import IntegratorESO
+from .pid import GAIN_MAX
 
 
 def fhan(x1: float, x2: float, r: float, h: float) -> float:
@@ -42,37 +45,39 @@ def fhan(x1: float, x2: float, r: float, h: float) -> float:
 
 @dataclass(frozen=True)
 class ADRCParams:
-    """ADRC parameters (paper: k = 50, 10, 3; b0 = 80; w = 30). Output in gain_unit A."""
+    """ADRC parameters (paper: k = 50, 10, 3; b0 = 80; w = 30; SPEC 4.4). Output in gain_unit A.
 
-    k1: float = 50.0
-    """Position-error gain, gain_unit per b0-scaled (rad or m)."""
-    k2: float = 10.0
-    """Velocity-error gain."""
-    k3: float = 3.0
-    """Acceleration-error gain."""
-    b0: float = 80.0
-    """Nominal input gain of the ESO, (rad or m)/s^3 per gain_unit."""
-    w: float = 30.0
-    """ESO bandwidth, rad/s."""
-    r0: float = 10.0
-    """TD speed factor (max reference acceleration), rad/s^2 or m/s^2."""
-    h0_periods: float = 10.0
-    """TD filter factor h0 in control periods."""
-    gain_unit: float = 1e-3
-    """A per unit of controller output (1e-3: the paper's mA)."""
-    u_max: float = 0.019
-    """Limit on the effective current, A."""
+    One declaration per field (drillarm_msgs_py.schema.setting): the ROS parameter ``<axis>.adrc.<field>``
+    and :meth:`validate` derive from it; ``u_max`` comes from the plant model.
+    """
+
+    k1: float = setting(50.0, "Position-error gain of the ADRC law (SPEC 4.4)", unit="gain_unit/(rad or m)",
+                        range=(0.0, GAIN_MAX), read_only=False)
+    k2: float = setting(10.0, "Velocity-error gain of the ADRC law (SPEC 4.4)",
+                        unit="gain_unit/(rad/s or m/s)",
+                        range=(0.0, GAIN_MAX), read_only=False)
+    k3: float = setting(3.0, "Acceleration-error gain of the ADRC law (SPEC 4.4)",
+                        unit="gain_unit/(rad/s^2 or m/s^2)", range=(0.0, GAIN_MAX), read_only=False)
+    b0: float = setting(80.0, "Nominal input gain of the ADRC's ESO, non-zero (SPEC 4.4)",
+                        unit="(rad or m)/s^3 per gain_unit", range=(-GAIN_MAX, GAIN_MAX), read_only=False)
+    w: float = setting(30.0, "Bandwidth of the ADRC's ESO (SPEC 4.4)", unit="rad/s", range=(0.0, 1e5),
+                       open_low=True, read_only=False)
+    r0: float = setting(10.0, "Speed factor of the tracking differentiator: max reference acceleration "
+                        "(SPEC 4.4)", unit="rad/s^2 or m/s^2", range=(0.0, 1e6), open_low=True,
+                        read_only=False)
+    h0_periods: float = setting(10.0, "Filter factor h0 of the tracking differentiator (SPEC 4.4)",
+                                unit="periods", range=(0.0, 1e4), open_low=True, read_only=False)
+    gain_unit: float = setting(1e-3, "Current per unit of controller output; 1e-3: the paper's mA (SPEC 4.4)",
+                               unit="A", range=(0.0, 1.0), open_low=True, read_only=False)
+    u_max: float = setting(0.019, "Limit on the effective current (from the plant model, SPEC 4.4)", unit="A",
+                           range=(0.0, 1.0), open_low=True)
 
     def validate(self, prefix: str = "adrc") -> ADRCParams:
-        for name in ("k1", "k2", "k3"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{prefix}: gain {name} must be a finite number >= 0, got {v!r}")
-        for name in ("w", "r0", "h0_periods", "gain_unit", "u_max"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.b0) and self.b0 != 0):
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}: {exc}") from None
+        if self.b0 == 0:
             raise ValueError(f"{prefix}: b0 must be finite and non-zero, got {self.b0!r}")
         return self
 

@@ -43,6 +43,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 
 from .adrc import ADRCController, ADRCParams
 from .base import check_axis
@@ -65,72 +67,69 @@ INHERITS = "inherits"
 _TOP_LEVEL = ("config_name", "kind", "description", INHERITS, "slew", "pitch")
 
 
+def _check(obj, prefix: str):
+    """``obj`` checked against its schema fields (drillarm_msgs_py.schema); ValueError with ``prefix``."""
+    try:
+        schema.validate(obj)
+    except ValueError as exc:
+        raise ValueError(f"{prefix}: {exc}") from None
+    return obj
+
+
 @dataclass(frozen=True)
 class ESOParams:
     """Observer settings (SPEC 4.1)."""
 
-    w0: float = 100.0
-    """Bandwidth: all four poles of the discretised error dynamics at exp(-w0 Ts), rad/s."""
-    grid_step: float = 1e-3
-    """Stroke grid of the precomputed pitch discretisation, m."""
+    w0: float = setting(100.0, "ESO bandwidth w0: all four poles of the discretised error dynamics at "
+                        "exp(-w0 Ts) (SPEC 4.1)", unit="rad/s", range=(0.0, 1e5), open_low=True,
+                        read_only=False)
+    grid_step: float = setting(1e-3, "Stroke grid of the precomputed pitch discretisation of the ESO "
+                               "(SPEC 4.1)", unit="m", range=(0.0, 0.1), open_low=True, read_only=False)
 
     def validate(self, prefix: str = "eso") -> ESOParams:
-        for name in ("w0", "grid_step"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
-        return self
+        return _check(self, prefix)
 
 
 @dataclass(frozen=True)
 class FrictionParamsFF:
     """Friction feedforward settings (SPEC 3)."""
 
-    mode: str = "reference"
-    """'reference' (at the reference velocity), 'state' (at the ESO state, paper) or 'off'."""
-    eps: float = 0.0
-    """Regularisation velocity of sgn() in output units (rad/s or m/s); 0 = v_f / 10."""
-    clip_fraction: float = 0.25
-    """Clip of the feedforward as a fraction of b u_max."""
+    mode: str = setting("reference", "Friction feedforward: reference (at the reference velocity), state (at "
+                        "the ESO state, the paper) or off (SPEC 3, 4.2)", choices=FRICTION_MODES,
+                        read_only=False)
+    eps: float = setting(0.0, "Regularisation velocity of sgn() in the friction model, 0 = v_f / 10 (SPEC 3)",
+                         unit="rad/s or m/s", range=(0.0, 10.0), read_only=False)
+    clip_fraction: float = setting(0.25, "Clip of the friction feedforward as a fraction of b u_max (SPEC 3)",
+                                   unit="1", range=(0.0, 10.0), open_low=True, read_only=False)
 
     def validate(self, prefix: str = "friction") -> FrictionParamsFF:
-        if self.mode not in FRICTION_MODES:
-            raise ValueError(f"{prefix}: mode must be one of {FRICTION_MODES}, got {self.mode!r}")
-        if not (math.isfinite(self.eps) and self.eps >= 0):
-            raise ValueError(f"{prefix}: eps must be a velocity >= 0 (0 = default), got {self.eps!r}")
-        if not (math.isfinite(self.clip_fraction) and self.clip_fraction > 0):
-            raise ValueError(f"{prefix}: clip_fraction must be > 0, got {self.clip_fraction!r}")
-        return self
+        return _check(self, prefix)
 
 
 @dataclass(frozen=True)
 class DeadZoneParams:
     """Dead-zone compensation settings (SPEC 3, 4.2a)."""
 
-    mode: str = "smooth"
-    """'smooth' (u_dz tanh(u/width)), 'hard' (u_dz sgn(u)) or 'off'."""
-    width: float = 1e-4
-    """Smoothing width, A."""
+    mode: str = setting("smooth", "Dead-zone compensation: smooth (u_dz tanh(u/width)), hard (u_dz sgn(u)) "
+                        "or off (SPEC 3, 4.2a)", choices=DZ_MODES, read_only=False)
+    width: float = setting(1e-4, "Smoothing width of the smooth dead-zone compensation (SPEC 4.2a)", unit="A",
+                           range=(0.0, 0.1), open_low=True, read_only=False)
 
     def validate(self, prefix: str = "deadzone") -> DeadZoneParams:
-        if self.mode not in DZ_MODES:
-            raise ValueError(f"{prefix}: mode must be one of {DZ_MODES}, got {self.mode!r}")
-        if not (math.isfinite(self.width) and self.width > 0):
-            raise ValueError(f"{prefix}: width must be a current > 0 A, got {self.width!r}")
-        return self
+        return _check(self, prefix)
 
 
 @dataclass(frozen=True)
 class MonitorParams:
     """Divergence monitor of the baselines."""
 
-    max_error: float = 0.0
-    """|r - y| above which the loop is flagged 'unstable', rad or m; 0 = half the axis range."""
+    max_error: float = setting(0.0, "Divergence monitor of the PID / ADRC baselines: |r - y| above which the "
+                               "loop is flagged unstable; 0 = half the axis range (SPEC 4.4)",
+                               unit="rad or m",
+                               range=(0.0, 100.0), read_only=False)
 
     def validate(self, prefix: str = "monitor") -> MonitorParams:
-        if not (math.isfinite(self.max_error) and self.max_error >= 0):
-            raise ValueError(f"{prefix}: max_error must be >= 0, got {self.max_error!r}")
-        return self
+        return _check(self, prefix)
 
 
 _SECTIONS: dict[str, dict[str, type]] = {
@@ -139,11 +138,21 @@ _SECTIONS: dict[str, dict[str, type]] = {
     "pid": {"pid": PIDParams, "deadzone": DeadZoneParams, "monitor": MonitorParams},
     "adrc": {"adrc": ADRCParams, "deadzone": DeadZoneParams, "monitor": MonitorParams},
 }
+
+
+def section_class(kind: str, section: str) -> type:
+    """The schema dataclass of ``<axis>.<section>`` for a controller kind (e.g. MPCParams for mpc)."""
+    if kind not in _SECTIONS or section not in _SECTIONS[kind]:
+        raise ValueError(f"no section {section!r} for kind {kind!r}")
+    return _SECTIONS[kind][section]
+
+
 # limits that come from the plant, not from the configuration
 _DERIVED = {"mpc": {"u_max", "y_min", "y_max"}, "pid": {"u_max"}, "adrc": {"u_max"}}
 
 
 def _coerce(cls: type, name: str, value: Any, prefix: str) -> Any:
+    """``value`` as the type of the field's default (an int stays an int, a float a float)."""
     default = getattr(cls(), name)
     if isinstance(default, bool):
         if not isinstance(value, bool):
@@ -155,9 +164,10 @@ def _coerce(cls: type, name: str, value: Any, prefix: str) -> Any:
             raise ValueError(f"{prefix}.{name} must be an integer, got {value!r}")
         return int(value)
     if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{prefix}.{name} must be a number, got {value!r}")
-        return float(value)
+        try:  # int -> float; "1e-07" (PyYAML reads an exponent without a dot as a string) -> 1e-07
+            return schema.coerce(cls, name, value)
+        except ValueError:
+            raise ValueError(f"{prefix}.{name} must be a number, got {value!r}") from None
     if isinstance(default, str):
         if not isinstance(value, str):
             raise ValueError(f"{prefix}.{name} must be a string, got {value!r}")

@@ -29,6 +29,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 
 from . import kernels as K
 from .eso import ModelESO, _predict
@@ -39,29 +41,35 @@ MAX_DELAY_PERIODS = 200
 
 @dataclass(frozen=True)
 class DelayParams:
-    """Delay in the controller model (SPEC 4.5). Units: control periods."""
+    """Delay in the controller model (SPEC 4.5). Units: control periods.
 
-    measurement_periods: int = 0
-    """Delay d of the position and pressure samples: the sample delivered at t_k was taken at
-    t_(k-d) (sensor + field bus; the plant's ``sensors.delay_periods``)."""
-    command_periods: int = 0
-    """Delay c before a command acts at the valve (realtime transport where it holds; 0 offline,
-    where the plant applies the command over [t_k, t_k+Ts])."""
-    compensate: bool = True
-    """Use the delay model (delayed ESO + forward prediction + force-hold predictor); False: the
-    controller ignores the delay (for comparison)."""
+    One declaration per field (drillarm_msgs_py.schema.setting): the ROS parameter
+    ``<axis>.delay.<field>`` and :meth:`validate` derive from it.
+    """
+
+    measurement_periods: int = setting(0, "Delay d of the position and pressure samples: the sample "
+                                       "delivered at t_k was taken at t_(k-d) (sensor + field bus; the "
+                                       "plant's sensors.delay_periods; SPEC 4.5); d + c <= MAX_DELAY_PERIODS",
+                                       unit="periods", range=(0, MAX_DELAY_PERIODS), read_only=False)
+    command_periods: int = setting(0, "Delay c before a command acts at the valve (realtime transport "
+                                   "where it holds; 0 offline, where the plant applies the command over "
+                                   "[t_k, t_k+Ts]; SPEC 4.5)", unit="periods", range=(0, MAX_DELAY_PERIODS),
+                                   read_only=False)
+    compensate: bool = setting(True, "Use the delay model (delayed ESO + forward prediction + force-hold "
+                               "predictor); false: the controller ignores the delay, for comparison "
+                               "(SPEC 4.5)",
+                               read_only=False)
 
     def validate(self, prefix: str = "delay") -> DelayParams:
-        for name in ("measurement_periods", "command_periods"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{prefix}: {name} must be an integer >= 0 periods, got {v!r}")
+        """Each field against its schema, then d + c <= MAX_DELAY_PERIODS."""
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}: {exc}") from None
         if self.measurement_periods + self.command_periods > MAX_DELAY_PERIODS:
             raise ValueError(f"{prefix}: measurement_periods + command_periods must be <= "
                              f"{MAX_DELAY_PERIODS} periods (open-loop prediction), got "
                              f"{self.measurement_periods + self.command_periods}")
-        if not isinstance(self.compensate, bool):
-            raise ValueError(f"{prefix}: compensate must be true/false, got {self.compensate!r}")
         return self
 
     @property

@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from drillarm_description.slots import SlotLayout
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 from numba import njit
 
 from . import kernels as K
@@ -46,69 +48,71 @@ _INF = 1e30
 _SLACK_SCALE = 1e-3   # eps = _SLACK_SCALE * s: slack variable s in mrad / mm (QP conditioning)
 
 
+WEIGHT_MAX = 1e20
+"""Upper end of the MPC weight ranges (the tuner searches Q up to 2e17 on the pitch axis in m)."""
+HORIZON_MAX = 100
+"""Longest prediction / control horizon, samples (the tuner searches Np 5..20; the QP grows as Np Nc)."""
+
+
 @dataclass(frozen=True)
 class MPCParams:
-    """LTV-MPC tuning (SPEC 4.2). Weights: y in rad or m, u and du in mA."""
+    """LTV-MPC tuning (SPEC 4.2). Weights: y in rad or m, u and du in mA.
 
-    Np: int = 10
-    """Prediction horizon, samples."""
-    Nc: int = 3
-    """Control horizon, samples (1 <= Nc <= Np)."""
-    Q: float = 2e12
-    """Output weight, 1/(rad^2) or 1/(m^2)."""
-    R: float = 8e4
-    """Increment weight, 1/mA^2."""
-    S: float = 1100.0
-    """Input weight, 1/mA^2."""
-    rho: float = 1e15
-    """Slack weight of the softened output limits, 1/(rad^2) or 1/(m^2)."""
-    u_max: float = 0.019
-    """Limit on the effective current, A (valve limit minus the dead-zone offset)."""
-    du_max: float = 0.005
-    """Increment limit per period, A (SPEC 4.2: 5 mA)."""
-    y_min: float = 0.0
-    """Lower output limit, rad or m."""
-    y_max: float = 2.0
-    """Upper output limit, rad or m."""
-    nsub: int = 4
-    """RK4 sub-steps of the nonlinear one-step prediction."""
-    eps_abs: float = 1e-7
-    """OSQP absolute tolerance."""
-    eps_rel: float = 1e-7
-    """OSQP relative tolerance."""
-    max_iter: int = 1000
-    """Iteration limit of the QP solver; reaching it counts as a failed solve (fallback)."""
-    solver: str = SOLVERS[0]
-    """QP solver backend: 'osqp' (ADMM) or 'daqp' (dense dual active set), qp_backends.py."""
+    One declaration per field (drillarm_msgs_py.schema.setting): description, unit and range give the
+    ROS parameter ``<axis>.mpc.<field>`` and :meth:`validate`. ``u_max``, ``y_min``, ``y_max`` come
+    from the plant model (configs._DERIVED), not from a configuration or a parameter.
+    """
+
+    Np: int = setting(10, "Prediction horizon Np (SPEC 4.2, 4.3); Nc <= Np", unit="samples",
+                      range=(1, HORIZON_MAX), read_only=False)
+    Nc: int = setting(3, "Control horizon Nc: moves optimised, u held after them (SPEC 4.2); 1 <= Nc <= Np",
+                      unit="samples", range=(1, HORIZON_MAX), read_only=False)
+    Q: float = setting(2e12, "Output weight Q on (y - r)^2, y in rad (slew) or m (pitch) (SPEC 4.2)",
+                       unit="1/rad^2 or 1/m^2", range=(0.0, WEIGHT_MAX), open_low=True, read_only=False)
+    R: float = setting(8e4, "Increment weight R on du^2, du in mA (SPEC 4.2); R and S not both 0",
+                       unit="1/mA^2", range=(0.0, WEIGHT_MAX), read_only=False)
+    S: float = setting(1100.0, "Input weight S on u^2, u in mA (SPEC 4.2); R and S not both 0",
+                       unit="1/mA^2", range=(0.0, WEIGHT_MAX), read_only=False)
+    rho: float = setting(1e15, "Slack weight rho of the softened output limits "
+                         "y_min - eps <= y <= y_max + eps "
+                         "(SPEC 4.2)", unit="1/rad^2 or 1/m^2", range=(0.0, WEIGHT_MAX), open_low=True,
+                         read_only=False)
+    u_max: float = setting(0.019, "Limit on the effective current: valve limit minus the dead-zone offset "
+                           "(from the plant model, SPEC 4.2)", unit="A", range=(0.0, 1.0), open_low=True)
+    du_max: float = setting(0.005, "Increment limit |du| per control period (SPEC 4.2: 5 mA)", unit="A",
+                            range=(0.0, 1.0), open_low=True, read_only=False)
+    y_min: float = setting(0.0, "Lower output limit (from the plant model, SPEC 4.2)", unit="rad or m")
+    y_max: float = setting(2.0, "Upper output limit (from the plant model, SPEC 4.2)", unit="rad or m")
+    nsub: int = setting(4, "RK4 sub-steps of the nonlinear one-step prediction of the residual d_e "
+                        "(SPEC 4.2)",
+                        unit="steps", range=(1, 100), read_only=False)
+    eps_abs: float = setting(1e-7, "Absolute tolerance of the OSQP solver (qp_backends.py; SPEC 4.2)",
+                             unit="QP units", range=(0.0, 1.0), open_low=True, read_only=False)
+    eps_rel: float = setting(1e-7, "Relative tolerance of the OSQP solver (qp_backends.py; SPEC 4.2)",
+                             unit="1", range=(0.0, 1.0), open_low=True, read_only=False)
+    max_iter: int = setting(1000, "Iteration limit of the QP solver; reaching it counts as a failed solve "
+                            "(the previous plan is used, SPEC 4.2)", unit="iterations", range=(1, 1_000_000),
+                            read_only=False)
+    solver: str = setting(SOLVERS[0], "QP solver backend: osqp (ADMM, warm-started) or daqp (dense dual "
+                          "active set, hot-started), qp_backends.py (SPEC 4.2)", choices=SOLVERS,
+                          read_only=False)
 
     def validate(self, prefix: str = "mpc") -> MPCParams:
+        """Each field against its schema (type, finite, range, choices), then the relations between
+        fields; ValueError starting with ``prefix``."""
         def bad(msg: str) -> None:
             raise ValueError(f"{prefix}: {msg}")
 
-        for name in ("Np", "Nc", "nsub", "max_iter"):
-            v = getattr(self, name)
-            if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
-                bad(f"{name} must be an integer >= 1, got {v!r}")
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            bad(str(exc))
         if self.Nc > self.Np:
             bad(f"Nc must be <= Np (control horizon inside the prediction horizon), got Nc={self.Nc}, "
                 f"Np={self.Np}")
-        for name in ("Q", "R", "S", "rho"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                bad(f"weight {name} must be a finite number >= 0, got {v!r}")
-        if self.Q <= 0:
-            bad(f"Q must be > 0 (else the controller does not track), got {self.Q!r}")
         if self.R <= 0 and self.S <= 0:
             bad("R and S cannot both be 0 (the QP would be unbounded in the control moves)")
-        if self.rho <= 0:
-            bad(f"rho must be > 0 (slack of the softened output limits), got {self.rho!r}")
-        for name in ("u_max", "du_max", "eps_abs", "eps_rel"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                bad(f"{name} must be a finite number > 0, got {v!r}")
-        if self.solver not in SOLVERS:
-            bad(f"solver must be one of {SOLVERS}, got {self.solver!r}")
-        if not (math.isfinite(self.y_min) and math.isfinite(self.y_max) and self.y_min < self.y_max):
+        if not self.y_min < self.y_max:
             bad(f"need y_min < y_max, got {self.y_min!r}, {self.y_max!r}")
         return self
 

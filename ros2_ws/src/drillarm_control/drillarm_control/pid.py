@@ -12,42 +12,47 @@ x_v = k_v (u + u_c)), with the same :class:`DeadZoneCompensator`.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 
 from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
 from .deadzone import DeadZoneCompensator
 
+GAIN_MAX = 1e9
+"""Upper end of the baseline gain ranges (the tuner searches up to 1e6 for PID, 1e7 for ADRC k1)."""
+
 
 @dataclass(frozen=True)
 class PIDParams:
-    """PID gains (paper: 40, 10, 2) and limits. Units: output gain_unit A per rad or m."""
+    """PID gains (paper: 40, 10, 2) and limits (SPEC 4.4). Units: output gain_unit A per rad or m.
 
-    Kp: float = 40.0
-    """Proportional gain, gain_unit per (rad or m)."""
-    Ki: float = 10.0
-    """Integral gain, gain_unit per (rad s or m s)."""
-    Kd: float = 2.0
-    """Derivative gain, gain_unit per (rad/s or m/s)."""
-    gain_unit: float = 1e-3
-    """A per unit of controller output (1e-3: the paper's mA)."""
-    tau_d: float = 0.005
-    """Derivative filter time constant, s."""
-    u_max: float = 0.019
-    """Limit on the effective current, A."""
+    One declaration per field (drillarm_msgs_py.schema.setting): the ROS parameter ``<axis>.pid.<field>``
+    and :meth:`validate` derive from it; ``u_max`` comes from the plant model.
+    """
+
+    Kp: float = setting(40.0, "Proportional gain of the PID baseline (SPEC 4.4)", unit="gain_unit/(rad or m)",
+                        range=(0.0, GAIN_MAX), read_only=False)
+    Ki: float = setting(10.0, "Integral gain of the PID baseline (SPEC 4.4)", unit="gain_unit/(rad s or m s)",
+                        range=(0.0, GAIN_MAX), read_only=False)
+    Kd: float = setting(2.0, "Derivative gain of the PID baseline (SPEC 4.4)",
+                        unit="gain_unit/(rad/s or m/s)",
+                        range=(0.0, GAIN_MAX), read_only=False)
+    gain_unit: float = setting(1e-3, "Current per unit of controller output; 1e-3: the paper's mA (SPEC 4.4)",
+                               unit="A", range=(0.0, 1.0), open_low=True, read_only=False)
+    tau_d: float = setting(0.005, "Time constant of the derivative filter of the PID baseline (SPEC 4.4)",
+                           unit="s", range=(0.0, 10.0), open_low=True, read_only=False)
+    u_max: float = setting(0.019, "Limit on the effective current (from the plant model, SPEC 4.4)", unit="A",
+                           range=(0.0, 1.0), open_low=True)
 
     def validate(self, prefix: str = "pid") -> PIDParams:
-        for name in ("Kp", "Ki", "Kd"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{prefix}: gain {name} must be a finite number >= 0, got {v!r}")
-        for name in ("gain_unit", "tau_d", "u_max"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}: {exc}") from None
         return self
 
 

@@ -68,6 +68,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 
 from . import kernels as K
 from .model import AxisModel
@@ -75,80 +77,74 @@ from .model import AxisModel
 
 @dataclass(frozen=True)
 class StandstillParams:
-    """Standstill supervision (SPEC 4.2a). Units: rad or m, rad/s or m/s, s, periods."""
+    """Standstill supervision (SPEC 4.2a). Units: rad or m, rad/s or m/s, s, periods.
 
-    enabled: bool = True
-    """Switch (stuck detection, ESO stuck reset and the hold)."""
-    window: float = 1e-5
-    """Enter hold when |r - y| stays below this (rad or m)."""
-    exit_window: float = 3e-5
-    """Leave hold when |r - y| exceeds this (rad or m); must be >= window."""
-    velocity: float = 1e-3
-    """Enter hold only while |z2| (estimated velocity) is below this (rad/s or m/s)."""
-    settle_periods: int = 20
-    """Conditions must hold this many consecutive periods before hold is entered."""
-    stuck_tol: float = 1e-9
-    """Span of the last stuck_periods + 1 measured positions at or below this counts as 'not moving'
-    (rad or m); the effective tolerance is max(stuck_tol, noise_k sigma)."""
-    stuck_periods: int = 3
-    """Periods the position must stay inside the tolerance before the axis is taken as stuck."""
-    z4_tau: float = 0.2
-    """Accepted for backward compatibility of configuration files; no effect."""
-    stuck_reset: bool = True
-    """While stuck, reset the ESO to rest at the measured position (no z4 wind-up on stiction)."""
-    force_hold: bool = True
-    """Hold by hydraulic-force control with slip re-centring (module docstring); False: the MPC
-    regulates to where the axis stands with the disturbance estimate frozen (earlier design)."""
-    force_tau: float = 0.005
-    """Time constant tau_F of the force law (1), s."""
-    force_filter: float = 0.002
-    """Time constant of the low-pass on the measured F_h used by the hold, s (pressure noise)."""
-    slip_tol: float = 5e-7
-    """Displacement from the hold position that counts as a slip, rad or m (effective:
-    max(slip_tol, noise_k sigma))."""
-    slip_lead: float = 0.5
-    """Lead beta of the re-centred force target (2), fraction of F_s (0 = centre on the load)."""
-    noise_k: float = 5.0
-    """Tolerances in units of the estimated position-noise sigma."""
-    nudge_tol: float = 2e-6
-    """Hold offset |r - y| above which the hold nudges the axis towards the target (rad or m;
-    effective: max(nudge_tol, noise_k sigma)); 0 disables nudging."""
-    nudge_rate: float = 10.0
-    """Ramp rate of the force target during a nudge, F_s per second."""
-    nudge_max: int = 8
-    """Nudges per hold at most (and none after one that did not reduce the offset)."""
-    nudge_wait: float = 2.0
-    """Quiet time after a load-driven slip before nudging, s (no nudging against a moving load)."""
-    nudge_stop: float = 0.5
-    """A nudge's slip is arrested once it has covered this fraction of the offset (the arrest
-    itself adds a few um), so one nudge removes most of a large offset."""
+    One declaration per field (drillarm_msgs_py.schema.setting): the ROS parameter
+    ``<axis>.standstill.<field>`` and :meth:`validate` derive from it.
+    """
+
+    enabled: bool = setting(True, "Standstill supervision on: stuck detection, the ESO stuck reset and the "
+                            "hold (SPEC 4.2a)", read_only=False)
+    window: float = setting(1e-5, "Enter the hold when |r - y| stays below this (SPEC 4.2a)", unit="rad or m",
+                            range=(0.0, 1.0), open_low=True, read_only=False)
+    exit_window: float = setting(3e-5, "Leave the hold when |r - y| exceeds this; must be >= window "
+                                 "(SPEC 4.2a)", unit="rad or m", range=(0.0, 1.0), open_low=True,
+                                 read_only=False)
+    velocity: float = setting(1e-3, "Enter the hold only while the estimated velocity |z2| is below this "
+                              "(SPEC 4.2a)", unit="rad/s or m/s", range=(0.0, 10.0), open_low=True,
+                              read_only=False)
+    settle_periods: int = setting(20, "The hold conditions must hold this many consecutive periods "
+                                  "before the hold is entered (SPEC 4.2a)", unit="periods",
+                                  range=(1, 100_000), read_only=False)
+    stuck_tol: float = setting(1e-9, "A span of the last stuck_periods + 1 measured positions at or below "
+                               "this counts as not moving; effective max(stuck_tol, noise_k sigma) "
+                               "(SPEC 4.2a)", unit="rad or m", range=(0.0, 1.0), read_only=False)
+    stuck_periods: int = setting(3, "Periods the position must stay inside the tolerance before the axis is "
+                                 "taken as stuck (SPEC 4.2a)", unit="periods", range=(1, 100_000),
+                                 read_only=False)
+    z4_tau: float = setting(0.2, "Inactive: no effect, accepted only so that older configuration files and "
+                            "tuning records that give it still load (SPEC 4.2a)", unit="s", range=(0.0, 1e3),
+                            open_low=True, read_only=False)
+    stuck_reset: bool = setting(True, "While stuck, reset the ESO to rest at the measured position (no z4 "
+                                "wind-up on stiction, SPEC 4.2a)", read_only=False)
+    force_hold: bool = setting(True, "Hold by hydraulic-force control with slip re-centring; false: the MPC "
+                               "regulates to where the axis stands with the disturbance estimate frozen "
+                               "(earlier design; SPEC 4.2a)", read_only=False)
+    force_tau: float = setting(0.005, "Time constant tau_F of the force law of the hold (SPEC 4.2a)",
+                               unit="s",
+                               range=(0.0, 10.0), open_low=True, read_only=False)
+    force_filter: float = setting(0.002, "Time constant of the low-pass on the measured F_h used by the hold "
+                                  "(pressure noise; SPEC 4.2a)", unit="s", range=(0.0, 10.0), open_low=True,
+                                  read_only=False)
+    slip_tol: float = setting(5e-7, "Displacement from the hold position that counts as a slip; effective "
+                              "max(slip_tol, noise_k sigma) (SPEC 4.2a)", unit="rad or m", range=(0.0, 1.0),
+                              read_only=False)
+    slip_lead: float = setting(0.5, "Lead beta of the re-centred force target, fraction of F_s; 0 = "
+                               "centre on the load (SPEC 4.2a)", unit="1", range=(0.0, 1.0), read_only=False)
+    noise_k: float = setting(5.0, "Tolerances in units of the estimated position-noise sigma (SPEC 4.2a)",
+                             unit="sigma", range=(0.0, 1e3), open_low=True, read_only=False)
+    nudge_tol: float = setting(2e-6, "Hold offset |r - y| above which the hold nudges the axis towards the "
+                               "target; effective max(nudge_tol, noise_k sigma); 0 disables nudging "
+                               "(SPEC 4.2a)", unit="rad or m", range=(0.0, 1.0), read_only=False)
+    nudge_rate: float = setting(10.0, "Ramp rate of the force target during a nudge (SPEC 4.2a)",
+                                unit="F_s/s", range=(0.0, 1e6), open_low=True, read_only=False)
+    nudge_max: int = setting(8, "Nudges per hold at most (and none after one that did not reduce the offset; "
+                             "SPEC 4.2a)", unit="nudges", range=(0, 10_000), read_only=False)
+    nudge_wait: float = setting(2.0, "Quiet time after a load-driven slip before nudging (no nudging "
+                                "against a moving load; SPEC 4.2a)", unit="s", range=(0.0, 3600.0),
+                                open_low=True, read_only=False)
+    nudge_stop: float = setting(0.5, "A nudge's slip is arrested once it has covered this fraction of the "
+                                "offset, so one nudge removes most of a large offset (SPEC 4.2a)", unit="1",
+                                range=(0.0, 1.0), read_only=False)
 
     def validate(self, prefix: str = "standstill") -> StandstillParams:
-        for name in ("window", "exit_window", "velocity", "force_tau", "force_filter", "noise_k",
-                     "nudge_wait"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{prefix}: {name} must be a finite number > 0, got {v!r}")
+        """Each field against its schema (type, finite, range), then exit_window >= window."""
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            raise ValueError(f"{prefix}: {exc}") from None
         if self.exit_window < self.window:
             raise ValueError(f"{prefix}: exit_window ({self.exit_window}) must be >= window ({self.window})")
-        for name in ("stuck_tol", "slip_tol", "nudge_tol"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{prefix}: {name} must be >= 0, got {v!r}")
-        if not (math.isfinite(self.slip_lead) and 0.0 <= self.slip_lead <= 1.0):
-            raise ValueError(f"{prefix}: slip_lead must be in [0, 1], got {self.slip_lead!r}")
-        if not (math.isfinite(self.z4_tau) and self.z4_tau > 0):
-            raise ValueError(f"{prefix}: z4_tau must be a time > 0 s, got {self.z4_tau!r}")
-        if not isinstance(self.stuck_periods, int) or self.stuck_periods < 1:
-            raise ValueError(f"{prefix}: stuck_periods must be an integer >= 1, got {self.stuck_periods!r}")
-        if not (math.isfinite(self.nudge_stop) and 0.0 <= self.nudge_stop <= 1.0):
-            raise ValueError(f"{prefix}: nudge_stop must be in [0, 1], got {self.nudge_stop!r}")
-        if not (math.isfinite(self.nudge_rate) and self.nudge_rate > 0):
-            raise ValueError(f"{prefix}: nudge_rate must be > 0 (F_s per second), got {self.nudge_rate!r}")
-        if not isinstance(self.nudge_max, int) or self.nudge_max < 0:
-            raise ValueError(f"{prefix}: nudge_max must be an integer >= 0, got {self.nudge_max!r}")
-        if not isinstance(self.settle_periods, int) or self.settle_periods < 1:
-            raise ValueError(f"{prefix}: settle_periods must be an integer >= 1, got {self.settle_periods!r}")
         return self
 
 

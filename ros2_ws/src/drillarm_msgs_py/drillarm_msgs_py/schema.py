@@ -16,6 +16,7 @@ Pure Python; rcl_interfaces is imported only by :func:`descriptor`.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import MISSING, Field, dataclass, field, fields, replace
 from typing import Any, get_type_hints
 
@@ -31,12 +32,22 @@ class Spec:
     choices: tuple[str, ...] = ()
     read_only: bool = True
     """Cannot change at run time (the node refuses a set)."""
+    open_low: bool = False
+    """The lower end of ``range`` is excluded (value > lo). A ROS range is closed: the descriptor
+    gives [lo, hi] and the description says "> lo"; :func:`validate` refuses lo itself."""
+
+    def range_text(self) -> str:
+        """The range as the README and the descriptions show it, e.g. ``0 .. 1`` or ``> 0 .. 1``."""
+        if self.range is None:
+            return ""
+        lo, hi = self.range
+        return f"{'> ' if self.open_low else ''}{lo:g} .. {hi:g}"
 
 
 def setting(default: Any, description: str, *, unit: str = "", range: tuple[float, float] | None = None,
-            choices: tuple[str, ...] = (), read_only: bool = True) -> Any:
+            choices: tuple[str, ...] = (), read_only: bool = True, open_low: bool = False) -> Any:
     """A dataclass field with its :class:`Spec` (see the module docstring)."""
-    spec = Spec(description, unit, range, tuple(choices), read_only)
+    spec = Spec(description, unit, range, tuple(choices), read_only, open_low)
     if isinstance(default, list | dict):
         raise TypeError("use a tuple for a sequence default")
     return field(default=default, metadata={"spec": spec})
@@ -59,18 +70,18 @@ def coerce(cls, name: str, value: Any) -> Any:
             return value
         raise ValueError(f"{name} must be true or false, got {value!r}")
     if typ is int:
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral):
             if isinstance(value, float) and value.is_integer():
                 return int(value)
             raise ValueError(f"{name} must be an integer, got {value!r}")
-        return value
+        return int(value)
     if typ is float:
         if isinstance(value, str):
             try:
                 value = float(value)   # "1e-07": PyYAML reads an exponent without a dot as a string
             except ValueError:
                 raise ValueError(f"{name} must be a number, got {value!r}") from None
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ValueError(f"{name} must be a number, got {value!r}")
         return float(value)
     if typ is str:
@@ -89,22 +100,29 @@ def coerce(cls, name: str, value: Any) -> Any:
     raise TypeError(f"{cls.__name__}.{name}: type {typ!r} is not supported by the schema")
 
 
-def validate(obj) -> None:
-    """Check every field of ``obj`` against its Spec; ValueError names the first bad one."""
+def check(cls, name: str, v: Any) -> None:
+    """Check one value of ``cls.<name>`` against its type and Spec (finite, range, choices);
+    ValueError names the field and the allowed values."""
+    spec = spec_of(next(f for f in fields(cls) if f.name == name))
+    coerce(cls, name, v)
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {v!r}")
+    if spec.range is not None and isinstance(v, numbers.Real) and not isinstance(v, bool):
+        lo, hi = spec.range
+        if not (lo < v if spec.open_low else lo <= v) or not v <= hi:
+            raise ValueError(f"{name} must be in {'(' if spec.open_low else '['}{lo:g}, {hi:g}]"
+                             f"{' ' + spec.unit if spec.unit else ''}, "
+                             f"got {v!r}")
+    if spec.choices and v not in spec.choices:
+        raise ValueError(f"{name} must be one of {', '.join(spec.choices)}, got {v!r}")
+
+
+def validate(obj, names=None) -> None:
+    """Check every field of ``obj`` (or those in ``names``) against its Spec (:func:`check`);
+    ValueError names the first bad one."""
     for f in fields(obj):
-        spec = spec_of(f)
-        v = getattr(obj, f.name)
-        coerce(type(obj), f.name, v)
-        if isinstance(v, float) and not math.isfinite(v):
-            raise ValueError(f"{f.name} must be finite, got {v!r}")
-        if spec.range is not None and isinstance(v, int | float) and not isinstance(v, bool):
-            lo, hi = spec.range
-            if not lo <= v <= hi:
-                raise ValueError(f"{f.name} must be in [{lo:g}, {hi:g}]"
-                                 f"{' ' + spec.unit if spec.unit else ''}, "
-                                 f"got {v!r}")
-        if spec.choices and v not in spec.choices:
-            raise ValueError(f"{f.name} must be one of {', '.join(spec.choices)}, got {v!r}")
+        if names is None or f.name in names:
+            check(type(obj), f.name, getattr(obj, f.name))
 
 
 def build(cls, values: dict[str, Any], defaults=None):
@@ -131,7 +149,8 @@ def descriptor(cls, name: str, full_name: str | None = None):
     f = next(f for f in fields(cls) if f.name == name)
     spec = spec_of(f)
     typ = _types(cls)[name]
-    text = spec.description + (f" [{spec.unit}]" if spec.unit else "")
+    text = spec.description + (f" [{spec.unit}]" if spec.unit else "") + (
+        f" (> {spec.range[0]:g})" if spec.open_low and spec.range is not None else "")
     d = ParameterDescriptor(name=full_name or name, description=text, read_only=spec.read_only,
                             dynamic_typing=False)
     d.type = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
@@ -163,8 +182,7 @@ def markdown_table(cls, prefix: str = "", defaults=None) -> str:
         shown = f"{v:g}" if isinstance(v, float) else (str(v).lower() if isinstance(v, bool) else repr(v)
                                                         if isinstance(v, str) else str(list(v))
                                                         if isinstance(v, tuple) else str(v))
-        rng = (f"{spec.range[0]:g} .. {spec.range[1]:g}" if spec.range is not None
-               else " / ".join(spec.choices))
+        rng = spec.range_text() if spec.range is not None else " / ".join(spec.choices)
         rows.append(f"| `{prefix}{f.name}` | {tname} | {shown} | {spec.unit} | {rng} | "
                     f"{'no' if spec.read_only else 'yes'} | {spec.description} |")
     return "\n".join(rows)
