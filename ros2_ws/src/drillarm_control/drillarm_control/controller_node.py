@@ -92,8 +92,10 @@ from drillarm_msgs_py import qos, topics
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
+    add_number_coercion,
     declare_group,
     declare_realtime,
+    declare_setting,
     float_range,
     group_update,
     run_nodes,
@@ -110,7 +112,15 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
 from .axis_reference import Activity, AxisReference, ReferenceSet, TrajectoryOptions
-from .configs import KINDS, config_from_parameters, flatten_axis, list_configs, load_config, make_controller
+from .configs import (
+    KINDS,
+    config_from_parameters,
+    flatten_axis,
+    list_configs,
+    load_config,
+    make_controller,
+    section_class,
+)
 from .model import build_model
 from .motion import MotionSettings, axis_limits, default_motion
 from .supervision import AxisSupervisor, Event, EventKind, InputFault
@@ -222,6 +232,7 @@ class ControllerNode(Node):
         self._delay_avg_s: float | None = None   # mean arrival delay (receipt - stamp), s
         self._next_align = 0.0
         self._make_endpoints()
+        add_number_coercion(self)   # an int or '1e-07' for a double parameter (ros2 param set / load)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(SUPERVISE_PERIOD_S, self._supervise, clock=self._steady)
         if self.clock_mode == "realtime":
@@ -233,9 +244,8 @@ class ControllerNode(Node):
 
     # --- parameters -----------------------------------------------------------------------
     def _param(self, name: str, default, description: str, *, read_only: bool = True, frange=None,
-               dynamic: bool = False, choices: tuple[str, ...] | None = None):
-        d = ParameterDescriptor(name=name, description=description, read_only=read_only,
-                                dynamic_typing=dynamic)
+                choices: tuple[str, ...] | None = None):
+        d = ParameterDescriptor(name=name, description=description, read_only=read_only)
         if frange is not None:
             d.floating_point_range = float_range(*frange)
         if choices:
@@ -333,13 +343,13 @@ class ControllerNode(Node):
             raise ParameterError(f"configuration {base.name!r} has no section for axis/axes {missing} "
                                  "(set axes "
                                  "to the axes it has)")
+        # the tuning keys <axis>.<section>.<key>: type, description, unit and range from the section's
+        # schema fields (drillarm_control.configs.section_class), defaults from the configuration
         self._flat: dict[str, object] = {}
         for a in base.axes:
             for name, default in flatten_axis(base, a).items():
-                sec = name.split(".")[1]
-                v = P(name, default, f"{a} {sec} setting (drillarm_control.configs, {self.kind}); SI units, "
-                      "MPC weights on u in mA", read_only=False, dynamic=True)
-                self._flat[name] = v
+                _, sec, key = name.split(".")
+                self._flat[name] = declare_setting(self, name, section_class(self.kind, sec), key, default)
 
     def _build_config(self, flat: dict):
         try:
@@ -397,6 +407,8 @@ class ControllerNode(Node):
                 rate = prm.value
             elif prm.name == "stale_timeout_s":
                 stale = prm.value
+            elif self.has_parameter(prm.name) and self.get_parameter(prm.name).value == prm.value:
+                continue  # a start-only parameter set to its value (ros2 param load of a dump): no change
             else:
                 return SetParametersResult(successful=False,
                                            reason=f"{prm.name} cannot change at run time (restart the node)")

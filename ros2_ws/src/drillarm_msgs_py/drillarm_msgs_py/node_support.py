@@ -63,7 +63,12 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
         try:
             if f.name == "cpus":  # an empty list has no type of its own
                 d.type = ParameterType.PARAMETER_INTEGER_ARRAY
-                v = node.declare_parameter(name, list(getattr(defaults, f.name)), d).value
+                # `cpus: []` in a parameter file (a ros2 param dump): rcl gives it no type (NOT_SET),
+                # which would leave the parameter uninitialised; it is the empty list
+                ov = getattr(node, "_parameter_overrides", {}).get(name)
+                empty = ov is not None and ov.value is None
+                v = node.declare_parameter(name, [] if empty else list(getattr(defaults, f.name)), d,
+                                           ignore_override=empty).value
                 v = tuple(int(c) for c in (v or ()))
             else:
                 v = node.declare_parameter(name, getattr(defaults, f.name), d).value
@@ -77,23 +82,68 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
     return settings if active else None
 
 
-def declare_group(node, prefix: str, cls, defaults=None):
-    """Declare every field of the schema dataclass ``cls`` (drillarm_msgs_py.schema) as the parameter
-    ``<prefix><field>`` with its descriptor (fixed type, description, unit, range, read-only), and
-    return the validated instance (defaults from ``defaults``). ParameterError names a bad value."""
+def _override(node, name: str):
+    """The value given for ``name`` by a parameter file or ``-p`` (None if none). rclpy keeps them in
+    ``Node._parameter_overrides`` (no public accessor in rclpy 7.1); read only here."""
+    ov = getattr(node, "_parameter_overrides", {}).get(name)
+    return None if ov is None else ov.value
+
+
+def declare_setting(node, name: str, cls, field_name: str, default):
+    """Declare the parameter ``name`` from the schema field ``cls.<field_name>`` (drillarm_msgs_py.schema):
+    fixed type, description, unit, range, read-only flag; default ``default``. A value from a parameter
+    file or ``-p`` is first coerced to the declared type (an int or a number written as a string, e.g.
+    ``"1e-07"``, for a float; an integral float for an int, as the configuration files are read) and
+    checked against the field's Spec, so a bad value is refused with the schema's reason
+    (ParameterError naming the parameter). Returns the declared value."""
     from rclpy.exceptions import ParameterException
 
+    value = default
+    ov = _override(node, name)
+    try:
+        if ov is not None:
+            value = schema.coerce(cls, field_name, ov)
+        schema.check(cls, field_name, value)
+    except ValueError as exc:
+        raise ParameterError(f"parameter {name}: {exc}") from None
+    try:
+        return node.declare_parameter(name, list(value) if isinstance(value, tuple) else value,
+                                      schema.descriptor(cls, field_name, name), ignore_override=True).value
+    except ParameterException as exc:
+        raise ParameterError(f"parameter {name}: {exc}") from None
+
+
+def add_number_coercion(node) -> None:
+    """Take an integer or a number written as a string for a parameter declared as a double, in every
+    set of ``node`` (a pre-set callback): ``ros2 param set x 2`` and ``ros2 param load`` of a dumped
+    file (which re-reads ``1e-07`` with PyYAML as the string '1e-07') set the number. Nothing else is
+    converted: a double for an integer parameter stays a type error (refused by rclpy)."""
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+
+    def pre_set(params):
+        out = []
+        for p in params:
+            if (p.type_ in (Parameter.Type.INTEGER, Parameter.Type.STRING) and node.has_parameter(p.name)
+                    and node.describe_parameter(p.name).type == ParameterType.PARAMETER_DOUBLE):
+                try:
+                    p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+                except ValueError:
+                    pass  # not a number: rclpy refuses the wrong type with the reason
+            out.append(p)
+        return out
+
+    node.add_pre_set_parameters_callback(pre_set)
+
+
+def declare_group(node, prefix: str, cls, defaults=None):
+    """Declare every field of the schema dataclass ``cls`` (drillarm_msgs_py.schema) as the parameter
+    ``<prefix><field>`` with its descriptor (fixed type, description, unit, range, read-only;
+    :func:`declare_setting`), and return the validated instance (defaults from ``defaults``).
+    ParameterError names a bad value."""
     base = defaults if defaults is not None else cls()
-    values = {}
-    for f in fields(cls):
-        name = prefix + f.name
-        default = getattr(base, f.name)
-        try:
-            v = node.declare_parameter(name, list(default) if isinstance(default, tuple) else default,
-                                       schema.descriptor(cls, f.name, name)).value
-        except ParameterException as exc:
-            raise ParameterError(f"parameter {name}: {exc}") from None
-        values[f.name] = v
+    values = {f.name: declare_setting(node, prefix + f.name, cls, f.name, getattr(base, f.name))
+              for f in fields(cls)}
     try:
         return schema.build(cls, values, base)
     except ValueError as exc:
