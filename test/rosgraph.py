@@ -384,6 +384,19 @@ class Graph:
             raise TimeoutError(f"set_parameters on {node_name} did not answer")
         return list(fut.result().results)
 
+    def set_parameter_msgs(self, node_name: str, msgs: Sequence[Any], timeout_s: float = 30.0) -> list:
+        """SetParameters on ``node_name`` with rcl_interfaces/Parameter messages as given (e.g. typed the
+        way ``ros2 param load`` types them); returns the SetParametersResult list."""
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node_name)
+        if not self._wait_services(client, timeout_s):
+            raise TimeoutError(f"parameter services of {node_name} not available")
+        fut = client.set_parameters(list(msgs))
+        if not self.spin_until(fut.done, timeout_s):
+            raise TimeoutError(f"set_parameters on {node_name} did not answer")
+        return list(fut.result().results)
+
     def get_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
         from rclpy.parameter import parameter_value_to_python
         from rclpy.parameter_client import AsyncParameterClient
@@ -395,6 +408,18 @@ class Graph:
         if not self.spin_until(fut.done, timeout_s):
             raise TimeoutError(f"get_parameters on {node_name} did not answer")
         return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values, strict=True)}
+
+    def list_parameters(self, node_name: str, timeout_s: float = 30.0) -> list[str]:
+        """ListParameters on ``node_name`` (what ``ros2 param list`` shows): every name, any depth."""
+        from rclpy.parameter_client import AsyncParameterClient
+
+        client = AsyncParameterClient(self.node, node_name)
+        if not self._wait_services(client, timeout_s):
+            raise TimeoutError(f"parameter services of {node_name} not available")
+        fut = client.list_parameters()
+        if not self.spin_until(fut.done, timeout_s):
+            raise TimeoutError(f"list_parameters on {node_name} did not answer")
+        return sorted(fut.result().result.names)
 
     def describe_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
         """DescribeParameters on ``node_name`` (what ``ros2 param describe`` shows): name -> descriptor."""

@@ -23,9 +23,11 @@ from faultkit import FAULT_CONTROLLER, Run, load, record_figure, write_scenario
 
 pytestmark = pytest.mark.timeout(600)
 
-CONTROLLER_BAD = [({"slew.mpc.Nc": 50}, "Nc must be <= Np"), ({"pitch.mpc.Q": -1.0}, "weight Q"),
+CONTROLLER_BAD = [({"slew.mpc.Nc": 50}, "Nc must be <= Np"),
+                  ({"pitch.mpc.Q": -1.0}, "pitch.mpc.Q out of range"),
                   ({"rate_hz": 0.0}, "rate_hz"), ({"slew.eso.w0": 0.0}, "w0"),
-                  ({"slew.mpc.Np": "ten"}, "Np"), ({"stale_timeout_s": -1.0}, "stale_timeout_s"),
+                  ({"slew.mpc.Np": "ten"}, "Wrong parameter type"),
+                  ({"stale_timeout_s": -1.0}, "stale_timeout_s"),
                   ({"controller": "pid"}, "run time"), ({"axes": ["pitch"]}, "read-only")]
 PLANT_BAD = [({"watchdog_timeout_s": 0.0}, "watchdog_timeout_s"),
              ({"watchdog_timeout_s": -1.0}, "watchdog_timeout_s"),

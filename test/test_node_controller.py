@@ -222,7 +222,7 @@ def test_realtime_plant_and_controller_track_a_step(start_node, graph):
 
 @pytest.mark.parametrize("params, reason", [
     ({"slew.mpc.Nc": 50}, r"Nc must be <= Np"),
-    ({"slew.mpc.Q": -1.0}, r"weight Q must be a finite number >= 0"),
+    ({"slew.mpc.Q": -1.0}, r"slew\.mpc\.Q: Q must be in \(0, 1e\+20\]"),
     ({"rate_hz": 0.0}, r"rate_hz.*out of range"),
     ({"controller": "no_such_config"}, r"unknown configuration 'no_such_config'"),
     ({"controller": "pltv_mpc", "kind": "pid"}, r"contradicts"),
@@ -239,7 +239,8 @@ def test_invalid_parameters_refused_at_runtime(start_node, graph):
     p = start_node("drillarm_control", "controller_node", {"axes": ["slew"], "controller": "pltv_mpc"})
     assert p.wait_for_output(r"controller pltv_mpc \(eso_mpc\) on slew", 180), p.output()
     node = "/controller_node"
-    for bad, why in (({"slew.mpc.Nc": 50}, "Nc must be <= Np"), ({"slew.mpc.R": -5.0}, "weight R"),
+    for bad, why in (({"slew.mpc.Nc": 50}, "Nc must be <= Np"),
+                     ({"slew.mpc.R": -5.0}, "slew.mpc.R out of range"),
                      ({"rate_hz": 0.0}, "rate_hz"), ({"slew.eso.w0": 0.0}, "w0"),
                      ({"axes": ["pitch"]}, "read-only"), ({"slew.motion.max_velocity": 0.0}, "max_velocity")):
         res = graph.set_parameters(node, bad)
