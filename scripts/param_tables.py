@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from drillarm_control.axis_reference import TrajectoryOptions
+from drillarm_control.configs import KINDS, section_names, tuning_sections
 from drillarm_control.motion import MotionSettings, default_motion
 from drillarm_msgs_py.schema import markdown_table
 
@@ -25,6 +26,15 @@ def tables() -> str:
                      + markdown_table(MotionSettings, f"{axis}.motion.", default_motion(axis)))
     parts.append("`controller_node`, trajectories (both axes):\n\n"
                  + markdown_table(TrajectoryOptions, "trajectory."))
+    kinds = {}
+    for kind in KINDS:
+        for sec in section_names(kind):
+            kinds.setdefault(sec, []).append(kind)
+    for sec, (cls, names) in tuning_sections().items():
+        parts.append(f"`controller_node`, tuning keys `<axis>.{sec}.*` (`{cls.__name__}`; kind "
+                     f"{', '.join(kinds[sec])}; the default column is the dataclass default, a "
+                     "configuration gives its own values):\n\n"
+                     + markdown_table(cls, f"<axis>.{sec}.", names=names))
     return "\n\n".join(parts)
 
 

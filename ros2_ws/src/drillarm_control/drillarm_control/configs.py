@@ -147,8 +147,24 @@ def section_class(kind: str, section: str) -> type:
     return _SECTIONS[kind][section]
 
 
+def section_names(kind: str) -> tuple[str, ...]:
+    """The sections of a controller kind, e.g. ('mpc', 'eso', ...) for eso_mpc."""
+    return tuple(_SECTIONS[kind])
+
+
 # limits that come from the plant, not from the configuration
 _DERIVED = {"mpc": {"u_max", "y_min", "y_max"}, "pid": {"u_max"}, "adrc": {"u_max"}}
+
+
+def tuning_sections() -> dict[str, tuple[type, tuple[str, ...]]]:
+    """Every section of every kind: name -> (schema dataclass, the fields that are tuning parameters,
+    i.e. all but the limits the plant model gives). The README tables and their test use it."""
+    out: dict[str, tuple[type, tuple[str, ...]]] = {}
+    for secs in _SECTIONS.values():
+        for sec, cls in secs.items():
+            names = tuple(f.name for f in fields(cls) if f.name not in _DERIVED.get(sec, ()))
+            out.setdefault(sec, (cls, names))
+    return out
 
 
 def _coerce(cls: type, name: str, value: Any, prefix: str) -> Any:

@@ -168,13 +168,16 @@ def descriptor(cls, name: str, full_name: str | None = None):
     return d
 
 
-def markdown_table(cls, prefix: str = "", defaults=None) -> str:
-    """The README table of a group: parameter, type, default, unit, range, run-time change, description."""
+def markdown_table(cls, prefix: str = "", defaults=None, names=None) -> str:
+    """The README table of a group: parameter, type, default, unit, range, run-time change, description
+    (the fields in ``names`` only, if given)."""
     base = defaults if defaults is not None else cls()
     types = _types(cls)
     rows = ["| parameter | type | default | unit | range | set at run time | description |",
             "|---|---|---|---|---|---|---|"]
     for f in fields(cls):
+        if names is not None and f.name not in names:
+            continue
         spec = spec_of(f)
         typ = types[f.name]
         tname = {tuple[int, ...]: "int[]", tuple[str, ...]: "string[]"}.get(typ) or typ.__name__
@@ -184,5 +187,5 @@ def markdown_table(cls, prefix: str = "", defaults=None) -> str:
                                                         if isinstance(v, tuple) else str(v))
         rng = spec.range_text() if spec.range is not None else " / ".join(spec.choices)
         rows.append(f"| `{prefix}{f.name}` | {tname} | {shown} | {spec.unit} | {rng} | "
-                    f"{'no' if spec.read_only else 'yes'} | {spec.description} |")
+                    f"{'no' if spec.read_only else 'yes'} | {spec.description.replace('|', chr(92) + '|')} |")
     return "\n".join(rows)
