@@ -6,7 +6,10 @@
 One controller per axis of ``axes`` (default both), built by
 :func:`drillarm_control.configs.make_controller` from the named configuration and the per-axis
 parameters ``<axis>.<section>.<key>`` (declared from the configuration, so a parameter file of
-the configs/tuner layout loads as is).
+the configs/tuner layout loads as is; type, description, unit and range of each from its section's
+schema fields, e.g. ``ltv_mpc.MPCParams``: ``node_support.declare_setting``). A wrong type or a value
+out of range is refused with the reason; an int or a number written as a string (``1e-07``, as
+``ros2 param load`` re-reads a dump) is taken for a double.
 
 Targets (SPEC 4.6): ``/drillarm/trajectory`` (trajectory_msgs/JointTrajectory, joints ``slew`` /
 ``pitch``) spliced into each axis's reference by :mod:`drillarm_control.axis_reference` (the code
