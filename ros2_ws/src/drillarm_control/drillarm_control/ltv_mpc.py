@@ -93,8 +93,8 @@ class MPCParams:
     max_iter: int = setting(1000, "Iteration limit of the QP solver; reaching it counts as a failed solve "
                             "(the previous plan is used, SPEC 4.2)", unit="iterations", range=(1, 1_000_000),
                             read_only=False)
-    solver: str = setting(SOLVERS[0], "QP solver backend: osqp (ADMM, warm-started) or daqp (dense dual "
-                          "active set, hot-started), qp_backends.py (SPEC 4.2)", choices=SOLVERS,
+    solver: str = setting(SOLVERS[0], "QP solver backend: osqp (ADMM) or daqp (dense dual active set), "
+                          "qp_backends.py (SPEC 4.2)", choices=SOLVERS,
                           read_only=False)
 
     def validate(self, prefix: str = "mpc") -> MPCParams:
