@@ -7,10 +7,10 @@
   test's graph; the least recently used free domain is handed out first.
 - :func:`ros_env`: environment for a node subprocess (domain, LOCALHOST discovery, unbuffered
   logs).
-- :func:`executable`: ``<prefix>/lib/<pkg>/<exe>`` through the ament index, exactly what
-  ``ros2 run <pkg> <exe>`` runs.
-- :class:`NodeProcess`: a node as a real subprocess with ``--ros-args`` parameters; its
-  output goes to a log file (no pipe that can fill up); ``stop`` sends SIGINT, then SIGKILL.
+- :func:`executable`, :func:`ros_args` and :class:`NodeProcess`: the launcher's own
+  (drillarm_bringup.graph): ``<prefix>/lib/<pkg>/<exe>`` through the ament index, exactly what
+  ``ros2 run <pkg> <exe>`` runs, with ``--ros-args`` parameters; output goes to a log file (no
+  pipe that can fill up); ``stop`` sends SIGINT, then SIGTERM, then SIGKILL to the group.
 - :class:`Graph`: an rclpy context + node in the test process on the same domain, to
   publish, collect messages, wait for endpoints and call parameter services.
 
@@ -22,14 +22,15 @@ import fcntl
 import os
 import random
 import re
-import signal
-import subprocess
 import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+from drillarm_bringup import graph
+from drillarm_bringup.graph import executable, param_value, ros_args  # noqa: F401 - the tests' names
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "drillarm-ros-domains"
 
@@ -126,131 +127,26 @@ def ros_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str,
     return env
 
 
-# --- executables and arguments -------------------------------------------------------------
-def executable(package: str, name: str) -> Path:
-    """``<prefix>/lib/<package>/<name>`` via ament_index_python (what ``ros2 run`` executes)."""
-    from ament_index_python.packages import get_package_prefix
-
-    path = Path(get_package_prefix(package)) / "lib" / package / name
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        raise FileNotFoundError(f"{path} is missing or not executable")
-    return path
-
-
-def param_value(value: object) -> str:
-    """A Python value as ``-p name:=value`` text (YAML; strings quoted so 'on'/'1e3' stay strings)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
-        return "[" + ",".join(param_value(v) for v in value) + "]"
-    if isinstance(value, float):
-        r = repr(value)
-        return r if any(c in r for c in ".einfa") else r + ".0"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, str):
-        return "'" + value.replace("'", "''") + "'"
-    raise TypeError(f"cannot pass {value!r} as a ROS parameter")
-
-
-def ros_args(params: Mapping[str, object] | None = None, params_files: Iterable[str | Path] = (),
-             node_name: str | None = None, log_level: str | None = None) -> list[str]:
-    args = ["--ros-args"]
-    if node_name:
-        args += ["-r", f"__node:={node_name}"]
-    if log_level:
-        args += ["--log-level", log_level]
-    for f in params_files:
-        args += ["--params-file", str(f)]
-    for k, v in (params or {}).items():
-        args += ["-p", f"{k}:={param_value(v)}"]
-    return args
-
-
-# --- node subprocess ------------------------------------------------------------------------
-class NodeProcess:
-    """A node started as ``ros2 run`` would start it, with output captured to ``log_path``."""
+# --- node subprocess: the launcher's own process helper --------------------------------------
+class NodeProcess(graph.NodeProcess):
+    """A node started as ``ros2 run`` would start it (drillarm_bringup.graph, the class the launcher
+    uses), in ``domain_id``, with output captured to ``log_path`` (a temporary file by default)."""
 
     def __init__(self, package: str, name: str, domain_id: int, params: Mapping[str, object] | None = None,
                  params_files: Iterable[str | Path] = (), log_path: str | Path | None = None,
                  node_name: str | None = None, extra_args: Sequence[str] = (),
                  env: Mapping[str, str] | None = None):
-        self.package, self.name = package, name
-        self.cmd = [str(executable(package, name)), *ros_args(params, params_files, node_name), *extra_args]
         if log_path is None:
             fd, log_path = tempfile.mkstemp(prefix=f"{name}-", suffix=".log")
             os.close(fd)
-        self.log_path = Path(log_path)
-        self._log = open(self.log_path, "wb")  # noqa: SIM115 (closed in stop/wait)
-        self.proc = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT,
-                                     env=ros_env(domain_id, env), start_new_session=True)
+        super().__init__(node_name or name, package, name, dict(params or {}), list(params_files),
+                         remap=node_name is not None, extra_args=list(extra_args), log_path=Path(log_path),
+                         stop_timeout_s=15.0)
+        self.start(env=ros_env(domain_id, env))
 
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    @property
-    def returncode(self) -> int | None:
-        return self.proc.poll()
-
-    def running(self) -> bool:
-        return self.proc.poll() is None
-
-    def output(self) -> str:
-        try:
-            return self.log_path.read_text(errors="replace")
-        except FileNotFoundError:
-            return ""
-
-    def wait_for_output(self, pattern: str, timeout_s: float = 60.0) -> re.Match | None:
-        """First match of the regex ``pattern`` in the output (None on timeout or exit without it)."""
-        rx = re.compile(pattern)
-        deadline = time.monotonic() + timeout_s
-        while True:
-            m = rx.search(self.output())
-            if m or time.monotonic() > deadline:
-                return m
-            if not self.running():
-                return rx.search(self.output())
-            time.sleep(0.05)
-
-    def wait(self, timeout_s: float = 60.0) -> int | None:
-        """Exit code, or None if still running after ``timeout_s``."""
-        try:
-            rc = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            return None
-        self._log.close()
-        return rc
-
-    def stop(self, sigint_timeout_s: float = 15.0, kill_timeout_s: float = 10.0) -> int:
-        """SIGINT, wait; SIGKILL if it does not exit. Returns the exit code."""
-        if self.proc.poll() is None:
-            try:
-                self.proc.send_signal(signal.SIGINT)
-            except ProcessLookupError:
-                pass
-            try:
-                self.proc.wait(timeout=sigint_timeout_s)
-            except subprocess.TimeoutExpired:
-                self.kill(kill_timeout_s)
-        self._log.close()
-        return self.proc.returncode
-
-    def kill(self, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            try:
-                os.killpg(self.proc.pid, signal.SIGKILL)  # own session: takes any children too
-            except ProcessLookupError:
-                pass
-            self.proc.wait(timeout=timeout_s)
-        return self.proc.returncode
-
-    def __enter__(self) -> NodeProcess:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
+    def wait(self, timeout_s: float | None = 60.0) -> int | None:
+        """Exit code, or None if still running after ``timeout_s`` (a test never waits forever)."""
+        return super().wait(timeout_s)
 
 
 def deep_qos(profile, depth: int = 20000):

@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import re
 import shlex
-import signal
 import subprocess
 import time
 from pathlib import Path
@@ -38,6 +37,7 @@ import numpy as np
 import pytest
 import rosgraph
 from drillarm_bringup import bag as baglib
+from drillarm_bringup import graph
 
 pytestmark = [pytest.mark.timeout(1200), pytest.mark.graph, pytest.mark.slow]
 
@@ -81,35 +81,11 @@ def argv(cmd: str) -> list[str]:
     return [str(rosgraph.executable(words[2], words[3])), *words[4:]]
 
 
-class Cmd:
-    """One README command as a process in ``cwd``, output to a log file."""
-
-    def __init__(self, cmd: str, cwd: Path, domain: int, log: Path):
-        self.cmd, self.log_path = cmd, log
-        self._log = open(log, "wb")  # noqa: SIM115 - closed in wait()
-        self.proc = subprocess.Popen(argv(cmd), cwd=cwd, env=rosgraph.ros_env(domain), stdout=self._log,
-                                     stderr=subprocess.STDOUT, start_new_session=True)
-
-    def output(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def wait(self, timeout_s: float) -> int | None:
-        try:
-            rc = self.proc.wait(timeout=timeout_s)
-        except subprocess.TimeoutExpired:
-            return None
-        self._log.close()
-        return rc
-
-    def interrupt(self, timeout_s: float = 60.0) -> int | None:
-        """Ctrl-C (SIGINT to the process group, as a terminal sends it); SIGKILL if it hangs."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        rc = self.wait(timeout_s)
-        if rc is None:
-            self.proc.kill()
-            self.wait(10)
-        return rc
+def start_cmd(cmd: str, cwd: Path, domain: int, log: Path) -> graph.Process:
+    """One README command line as a process in ``cwd`` (the launcher's process class), output to ``log``."""
+    p = graph.Process(cmd, argv=argv(cmd), log_path=log, cwd=cwd)
+    p.start(env=rosgraph.ros_env(domain))
+    return p
 
 
 def run_cmd(cmd: str, cwd: Path, domain: int, timeout_s: float = 900) -> subprocess.CompletedProcess:
@@ -157,7 +133,7 @@ def apt_run(tmp_path_factory):
     work = tmp_path_factory.mktemp("readme_apt")
     nodes = [command(rf" {n} ", APT_SECTION) for n in ("plant_node", "controller_node", "recorder_node")]
     with rosgraph.lease_domain() as lease:
-        procs = [Cmd(c, work, lease.domain_id, work / f"{i}.log") for i, c in enumerate(nodes)]
+        procs = [start_cmd(c, work, lease.domain_id, work / f"{i}.log") for i, c in enumerate(nodes)]
         plant, ctrl, rec = procs
         try:
             rc_plant = plant.wait(600)
