@@ -25,48 +25,23 @@ Subscribes per axis ``/drillarm/<axis>/sensor`` and ``.../pressure``; publishes
 that sample), ``.../estimate`` (ESO z1..z4, controllers with an ESO), ``.../trajectory_status``
 and ``/diagnostics``.
 
-Lockstep (``clock_mode: lockstep``): the period-k command is
-computed when the complete sample set of t_k (sensor and pressure of the axis, both
-stamped t_k) has arrived, never on a timer: rclpy delivers ``/clock`` (the time source's
-own subscription) and the samples on separate topics without an ordering guarantee, so a
-sim-time timer woken by ``/clock`` = t_k often runs before the t_k sample has been taken
-(measured with rclpy 7.1.6: a 1 kHz sim-time timer saw the sample of its own tick in 431
-of 500 ticks with the EventsExecutor, 163 of 500 with the SingleThreadedExecutor, and
-coalesced ticks when /clock ran fast). Triggering on the sample set makes the node compute
-u_k from y_k exactly as ``simulate`` does: the DDS run reproduces the offline run bit for bit.
-A sample set that stays incomplete for ``stale_timeout_s`` (wall) is answered with 0 A.
+Timing (protocols in docs/SPEC.md):
 
-The node needs no ROS clock: commands and diagnostics carry the stamps of the samples they
-answer, so ``use_sim_time`` is forced off and the node does not subscribe to ``/clock``
-(rclpy's time source raises on a /clock message with a negative stamp, which would kill
-the node; a /clock that jumps has no way to reach the valve).
-
-Real time (``clock_mode: realtime``), ``realtime_trigger: arrival`` (default): each sample set
-(sensor and pressure of one stamp) is answered in the callback that completes it, so the command
-leaves one control step after the sample arrived (SPEC 9.1). A wall-clock tick every
-``STALE_CHECK_PERIOD_S`` catches stale input (0 A and an ERROR, every tick, stamped with the last
-sample, until fresh samples come) and a sensor sample whose pressure sample was lost (answered
-with the latest pressures after half a period). ``realtime_trigger: timer``: a phase-aligned
-wall-clock timer at ``rate_hz`` paces the loop instead (the design before the arrival trigger, kept
-for comparison; the protocol is in docs/SPEC.md 9.1). Reference time = sample stamp -
-``stamp_origin_ns`` announced by the plant on /diagnostics (its t_k, also for a controller
-restarted in the middle of a run; until it is known no command goes out, and after
-``ORIGIN_WAIT_S`` without it the stamp of the first sample seen is taken). Statistics start with
-the first sample: ``deadline_misses`` counts samples not answered within one period of their
-arrival (answered late or skipped: ``skipped_samples``); ``response_time_*`` is the time from the
-arrival of a sample to its command (p50/p99/max, s). The process runs with the ``realtime.*``
-settings (SCHED_FIFO, locked memory, frozen GC: drillarm_msgs_py.realtime).
-
-Mode agreement (SPEC 8): the plant announces ``clock_mode``, ``period_s`` and
-``stamp_origin_ns`` in its ``plant_node`` status on /diagnostics before its first sample.
-No command goes out before this node has seen the announcement (a lockstep sample set that
-came first is answered when it arrives); a plant in the other ``clock_mode`` or with
-another period is refused: an ERROR naming the parameter and the value to set, no command
-at all, exit code 2 (a command computed against the wrong time base, e.g. a lockstep
-reference evaluated at a wall-clock stamp, would be wrong at the valve). A plant that
-announces nothing (a test's stand-in) is taken to be in this node's mode
-``PLANT_MODE_WAIT_S`` after the first sample, with a warning; a later announcement is still
-checked.
+- lockstep (``clock_mode: lockstep``, SPEC 8 "Lockstep trigger"): the period-k command is computed
+  when the complete sample set of t_k (sensor and pressure, both stamped t_k) has arrived, never
+  on a timer, so u_k comes from y_k exactly as in ``simulate`` and the DDS run reproduces the
+  offline run bit for bit; a set that stays incomplete for ``stale_timeout_s`` (wall) is answered
+  with 0 A. The node needs no ROS clock (``use_sim_time`` is forced off, no ``/clock``
+  subscription): commands and diagnostics carry the stamps of the samples they answer;
+- realtime (``clock_mode: realtime``, SPEC 9.1): ``realtime_trigger: arrival`` (default) answers
+  each sample set in the callback that completes it, with a tick every ``STALE_CHECK_PERIOD_S``
+  for stale or incomplete input; ``timer`` paces the loop with a phase-aligned wall-clock timer
+  (kept for comparison). Reference time = sample stamp - the plant's ``stamp_origin_ns``.
+  ``deadline_misses``, ``skipped_samples`` and ``response_time_*`` are in /diagnostics; the
+  process runs with the ``realtime.*`` settings (drillarm_msgs_py.realtime);
+- mode agreement (SPEC 8): no command before the plant's announcement of ``clock_mode``,
+  ``period_s`` and ``stamp_origin_ns``; a plant in the other mode or with another period is
+  refused (ERROR naming the parameter, no command, exit code 2).
 
 Bad input: a non-finite or implausible measurement (position beyond the axis range by more
 than ``POSITION_MARGIN`` of the range, a pressure outside ``PRESSURE_RANGE_PA``; counted in

@@ -23,14 +23,8 @@ Modes (``mode``):
 - ``"off"``: no friction model (pltv_mpc_nofric); the ESO alone absorbs friction, and the
   standstill hold has no breakaway force to re-centre on (``standstill.py``).
 
-What it is worth on this plant (measured, paper scenarios): the feedforward along the
-reference alone changes MEAE by 1-3 %. Sliding friction is smooth in the third-order model
-(it enters x3' only through dF_f/dt) and the model-based ESO (w0 = 100 rad/s, poles placed
-on the model, SPEC 4.1) absorbs it within ~30 ms; during the moves the error is set by the
-S u^2 term of the cost (a lag proportional to u), not by friction. Friction hurts where
-the plant sticks - at standstill, under loads beyond the stiction margin and at the end
-of the approach - which is where the friction model's breakaway force is used (the
-standstill hold: -20 % MEAE slew, -60 % pitch against the same controller without it).
+What it is worth on this plant: README, Results, "Friction compensation" (most of the gain is the
+breakaway force in the standstill hold, not the feedforward along the reference).
 """
 from __future__ import annotations
 
