@@ -13,6 +13,7 @@ from dataclasses import fields
 import pytest
 import yaml
 from drillarm_control.configs import flatten_axis, load_config, section_class
+from drillarm_control.qp_backends import SOLVERS
 from drillarm_msgs_py import schema
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -79,7 +80,7 @@ def test_wrong_type_or_out_of_range_set_is_refused_with_the_reason(start_node, g
                      ({"slew.mpc.Q": True}, "Wrong parameter type"),
                      ({"pitch.eso.w0": 0.0}, "w0 must be in (0, "),           # the open lower bound
                      ({"pitch.eso.w0": 1e9}, "pitch.eso.w0 out of range"),
-                     ({"slew.mpc.solver": "cplex"}, "solver must be one of osqp, daqp"),
+                     ({"slew.mpc.solver": "cplex"}, "solver must be one of " + ", ".join(SOLVERS)),
                      ({"slew.mpc.Nc": 20}, "Nc must be <= Np")):
         (res,) = graph.set_parameters(NODE, bad)
         assert not res.successful and why in res.reason, (bad, res.reason)
