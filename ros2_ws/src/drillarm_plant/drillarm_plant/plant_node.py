@@ -6,63 +6,22 @@ Topics (names, types, QoS and conversions from drillarm_msgs_py), per axis of th
 publishes ``/drillarm/<axis>/sensor``, ``.../pressure``, ``.../ground_truth``; subscribes
 ``/drillarm/<axis>/valve_current``; publishes ``/clock`` (lockstep) and ``/diagnostics``.
 
-Lockstep protocol (``clock_mode: lockstep``; simulated time, bit-for-bit repeatable):
+Clock protocols (docs/SPEC.md; the what, not the why, is summarised here):
 
-1. Start: wait until every sensor topic has ``wait_for_subscribers`` matched
-   subscriptions (every ground_truth topic ``wait_for_truth_subscribers``) and every
-   valve_current topic ``wait_for_publishers`` matched publishers,
-   then ``start_delay_s`` more (the other endpoints of the same nodes match meanwhile), so
-   no sample and no command is lost to discovery.
-2. At t_k = k period_ns (integer ns, from 0): publish ``/clock`` = t_k, then per axis the
-   sensor, pressure and ground-truth messages, all stamped t_k.
-3. Wait for a valve_current command stamped exactly t_k on EVERY axis. A command with
-   another stamp is not an answer to this sample (counted as ``late_commands``); a NaN/inf
-   answer counts as the answer but is ignored (the valve keeps its last valid current);
-   an out-of-range one is clamped to +-u_max. Both are counted.
-4. Step the plant exactly one period with those currents (ZOH), k += 1, go to 2.
-5. No complete answer within ``lockstep_timeout_s`` of wall time after the sample: the
-   controller is taken as lost. The valve is centred (0 A, warning) and the plant goes on
-   in free run at about real-time pace (``period_s`` of wall time per period, /clock and
-   samples still published) with real-time semantics (latest command held, watchdog), so
-   the arm's response is visible. A complete answer stamped with the current sample
-   resumes lockstep.
-6. At the end (``duration_s``, default the scenario's: n = round(duration / period)
-   periods, the same count as drillarm_sim.simulate) the node logs, publishes final
-   diagnostics and, with ``exit_at_end``, exits 0 after its subscribers have acknowledged
-   every message; without it the node stays (sim time paused, no samples) and republishes
-   its diagnostics (mode ``ended``) every ``ENDED_DIAG_PERIOD_S``.
-
-Both modes announce ``clock_mode``, ``period_s`` and ``stamp_origin_ns`` in the node's
-diagnostics once before the first sample (and with every later diagnostics message): a
-controller answers no sample before it knows them, and refuses a plant whose mode or
-period is not its own (controller_node).
-
-Real-time protocol (``clock_mode: realtime``): a wall-clock timer at ``period_s``; each
-tick steps the plant up to wall time with the latest command held (ZOH). Sample k is due at
-``start + k period_s`` (monotonic clock) and stamped with wall time ``t0_wall + t_k``
-(t0_wall = system time at the start, announced as ``stamp_origin_ns`` in the node's
-diagnostics, which go out once before the first sample), so t_k = stamp - t0_wall.
-When a tick comes late (the process got no CPU), the plant catches up at once: every missed
-period is integrated and its ground truth published (the bag keeps the whole true
-trajectory), but only the newest sensor/pressure sample goes out (older ones are stale; a
-controller would only act on the newest), counted as ``skipped_samples``; each earlier period
-of such a burst is integrated with the command that was the latest when it was due to end
-(replayed from the commands' arrival times), so a stall of the plant process does not merge
-the controller's steps into one jump at the valve. Only a lag beyond
-``MAX_LAG_S`` is given up: those periods are not simulated (``overruns``) and t0_wall moves
-on by as much, so stamps stay on the wall clock (a stamp gap in the bag; the new origin is
-announced). Timing in diagnostics: ``publish_lateness_*`` (sample publication after its due
-time: p50/p99/max/mean, s), ``late_samples`` (later than one period), ``tick_interval_*``.
-The watchdog centres a valve whose last command is older than ``watchdog_timeout_s``.
-At the end of the scenario a realtime plant exits (code 0, after its subscribers have
-acknowledged the last samples), whatever ``exit_at_end`` says: wall time does not pause,
-so a realtime plant that stayed alive would either publish nothing (silent but alive) or
-simulate past its scenario.
-After a centring (controller lost, watchdog) the valve current may rise by at most
-``REENGAGE_DU_A`` (5 mA, the controller's du_max) per period for ``REENGAGE_PERIODS`` after
-the first new command (soft start; lowering it is never limited; ``reengage_ramped_periods``
-counts the limited periods), also in lockstep after a resume: a controller that comes back
-cannot jump the valve.
+- lockstep (``clock_mode: lockstep``, SPEC 8.2): sample k (``/clock`` = t_k, then per axis sensor,
+  pressure and ground truth, all stamped t_k) goes out once the commands stamped t_(k-1) have come
+  on every axis; the plant then steps one period with them (ZOH). Without a complete answer
+  within ``lockstep_timeout_s`` (wall) the controller is lost: valves centred, free run at
+  real-time pace until a complete answer to the current sample resumes lockstep. At the end
+  (``duration_s``, the same period count as drillarm_sim.simulate) it exits 0 with
+  ``exit_at_end``, else stays with sim time paused and republishes its diagnostics;
+- realtime (``clock_mode: realtime``, SPEC 9.1): a wall-clock timer at ``period_s``, the latest
+  command held, a late tick caught up (every missed period integrated, only the newest sample
+  sent, a lag beyond ``MAX_LAG_S`` given up as ``overruns``), the watchdog centring a valve whose
+  command is older than ``watchdog_timeout_s``; it exits at the end of the scenario;
+- both announce ``clock_mode``, ``period_s`` and ``stamp_origin_ns`` on /diagnostics before the
+  first sample (SPEC 8, mode agreement); after a centring the valve re-engages at most
+  ``REENGAGE_DU_A`` per period (soft start, SPEC 8.2).
 
 Fault injection (off by default, for the fault tests; a WARN line at start when on):
 ``fault.sensor_silence.axis`` (``''`` = off), ``fault.sensor_silence.start_s`` and
@@ -77,7 +36,8 @@ Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in 
 one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
 late_commands, watchdog_trips, applied_current_A, silenced_samples) and one for the node
 (mode, periods, sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands,
-controller_losses, overruns, skipped_samples, stamp_origin_ns and the timing figures above).
+controller_losses, overruns, skipped_samples, stamp_origin_ns and, in real time,
+``publish_lateness_*`` (p50/p99/max/mean, s), ``late_samples`` and ``tick_interval_*``).
 
 Parameters are declared with descriptors (units, ranges). Invalid values are refused at
 start (fatal log line with the reason, exit code 2) and at run time (set refused with the
