@@ -243,18 +243,33 @@ class Graph:
         return self.spin_until(lambda: all(matched(e) >= count for e in eps), timeout_s, alive)
 
     # parameters of another node
-    def send_trajectory(self, msgs, alive: Sequence[NodeProcess] = (), timeout_s: float = 180.0) -> None:
+    def send_trajectory(self, msgs, alive: Sequence[NodeProcess] = (), timeout_s: float = 180.0,
+                        acknowledged: Callable[[], bool] | None = None, resend_s: float = 1.0) -> None:
         """Publish JointTrajectory message(s) on /drillarm/trajectory once a controller subscribes (the
-        plant's scenario player stands in: drillarm_plant.scenario_player.trajectory_messages)."""
+        plant's scenario player stands in: drillarm_plant.scenario_player.trajectory_messages).
+
+        With ``acknowledged`` (e.g. the controller's trajectory_status shows it accepted or refused),
+        the messages are published again every ``resend_s`` until it holds: the topic is VOLATILE, and
+        a message published while only this side has matched the new writer is lost (the reader
+        treats it as history when it matches later). A controller ignores a repeat of the message
+        it took last, so a repeat changes nothing."""
         from drillarm_msgs_py import qos, topics
         from drillarm_msgs_py.types import MESSAGE_TYPES
 
         if self._traj_pub is None:
             self._traj_pub = self.publisher(topics.TRAJECTORY, MESSAGE_TYPES["trajectory"], qos.TRAJECTORY)
         assert self.wait_for_matched([self._traj_pub], 1, timeout_s, alive=alive), "no trajectory subscriber"
-        for m in (msgs if isinstance(msgs, list | tuple) else [msgs]):
-            self._traj_pub.publish(m)
-        self.spin_for(0.05)
+        batch = list(msgs) if isinstance(msgs, list | tuple) else [msgs]
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for m in batch:
+                self._traj_pub.publish(m)
+            if acknowledged is None:
+                self.spin_for(0.05)
+                return
+            if self.spin_until(acknowledged, resend_s, alive=alive) or any(not p.running() for p in alive):
+                return   # (a process that exited is the caller's to report)
+            assert time.monotonic() < deadline, "the trajectory was never acknowledged"
 
     def call(self, srv_type, name: str, request, timeout_s: float = 30.0):
         """Call a service of another node and return its response (AssertionError on a timeout)."""

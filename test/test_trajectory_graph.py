@@ -53,6 +53,20 @@ def _status(msgs) -> list[tuple[int, str, dict[str, str]]]:
     return out
 
 
+def _counts(msgs) -> tuple[int, int]:
+    """(accepted, refused) of the newest trajectory status in ``msgs``."""
+    st = _status(msgs[-1:])
+    return (int(st[-1][2]["accepted"]), int(st[-1][2]["refused"])) if st else (0, 0)
+
+
+def _taken_by(status: dict[str, list]):
+    """A predicate: the controller has taken the message sent next (accepted or refused it), i.e. the
+    newest status of every axis in ``status`` shows other counts than now (rosgraph.send_trajectory
+    sends again until it holds)."""
+    before = {a: _counts(m) for a, m in status.items()}
+    return lambda: all(_counts(m) != before[a] for a, m in status.items())
+
+
 def _shortfall(diag, axes) -> str:
     """Why a realtime run cannot be judged for tracking (SPEC 9.2): the controller's own deadline misses."""
     last = {}
@@ -130,7 +144,8 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
     for i, hole in enumerate(goals):
         n_status = {a: len(status[a]) for a in axes}
         t_sent = max(cv.stamp_to_ns(truth["slew"][-1].header.stamp), 0)
-        graph.send_trajectory(first if i == 0 else _goal(hole), alive=[ctrl, plant])
+        graph.send_trajectory(first if i == 0 else _goal(hole), alive=[ctrl, plant],
+                              acknowledged=_taken_by(status))
 
         def arrived(i=i, n_status=n_status):
             for a in axes:
@@ -222,12 +237,13 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     ]
     at(0.3)
     for msg, _ in bad:
-        graph.send_trajectory(msg, alive=[ctrl, plant])
+        graph.send_trajectory(msg, alive=[ctrl, plant], acknowledged=_taken_by({a: status}))
         at(now_ns() * 1e-9 + 0.05)
     t_replace = 4.0
     at(t_replace)
     # replace the move (to 1.0 rad by 12 s) with one to 0.6 rad by 8 s from now on
-    graph.send_trajectory(_traj(["slew"], [(4 * S, (0.6,), (0.0,), (0.0,))]), alive=[ctrl, plant])
+    graph.send_trajectory(_traj(["slew"], [(4 * S, (0.6,), (0.0,), (0.0,))]), alive=[ctrl, plant],
+                          acknowledged=_taken_by({a: status}))
     t_disable = 5.5
     at(t_disable)
     from std_srvs.srv import SetBool
@@ -235,7 +251,7 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     res = graph.call(SetBool, "/controller_node/enable", SetBool.Request(data=False))
     assert res.success, res.message
     at(t_disable + 0.3)
-    graph.send_trajectory(_goal({"slew": 0.9}), alive=[ctrl, plant])
+    graph.send_trajectory(_goal({"slew": 0.9}), alive=[ctrl, plant], acknowledged=_taken_by({a: status}))
     assert graph.spin_until(lambda: not plant.running(), 300, alive=[ctrl]), plant.output()
     graph.spin_for(0.5)
     assert plant.returncode == 0
