@@ -91,8 +91,12 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
     t_on_ref = float(t[i_back + int(near[0])] - (T0 + DUR)) if near.size else None
     # pitch: never an ERROR, tracking as usual
     pitch = data.axes["pitch"]
-    pitch_st = [lv for lv, _, _, t_rc in diag_values(bag, "controller_node/pitch") if t_rc <= gt_rc[-1]]
-    assert ERROR not in pitch_st
+    pitch_errors = [msg for lv, msg, _, t_rc in diag_values(bag, "controller_node/pitch")
+                    if t_rc <= gt_rc[-1] and lv == ERROR]
+    # (a machine that could not run the loop stalls the process past the 50 ms stale timeout on
+    # pitch too: those ERRORs are reported with the shortfall, like slew's "OK again" checks above)
+    if not shortfall:
+        assert not pitch_errors, pitch_errors[:5]
     e_pitch = np.abs(pitch.r - pitch.y)
     if not shortfall:
         assert np.nanmax(e_pitch) < RUNAWAY_BOUND["pitch"]  # tracking (how well: reported)
@@ -105,6 +109,7 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
                    "max_abs_error_after_return_rad": float(np.nanmax(e_after)),
                    "back_within_1mrad_after_s": None if t_on_ref is None else round(t_on_ref, 4),
                    "pitch_max_abs_error_m": float(np.nanmax(e_pitch)), "realtime_shortfall": shortfall,
+                   "pitch_error_statuses": len(pitch_errors),
                    "max_abs_error_before_rad": float(np.nanmax(e[:i0])), "final_abs_error_rad": float(e[-1])})
     if shortfall:
         pytest.skip(shortfall)
