@@ -285,19 +285,13 @@ class Graph:
     def set_parameters(self, node_name: str, values: Mapping[str, object], timeout_s: float = 30.0) -> list:
         """SetParameters on ``node_name``; returns the SetParametersResult list (successful, reason)."""
         from rclpy.parameter import Parameter
-        from rclpy.parameter_client import AsyncParameterClient
 
-        client = AsyncParameterClient(self.node, node_name)
-        if not self._wait_services(client, timeout_s):
-            raise TimeoutError(f"parameter services of {node_name} not available")
-        fut = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
-        if not self.spin_until(fut.done, timeout_s):
-            raise TimeoutError(f"set_parameters on {node_name} did not answer")
-        return list(fut.result().results)
+        params = [Parameter(k, value=v) for k, v in values.items()]
+        return self.set_parameter_msgs(node_name, params, timeout_s)
 
     def set_parameter_msgs(self, node_name: str, msgs: Sequence[Any], timeout_s: float = 30.0) -> list:
-        """SetParameters on ``node_name`` with rcl_interfaces/Parameter messages as given (e.g. typed the
-        way ``ros2 param load`` types them); returns the SetParametersResult list."""
+        """SetParameters on ``node_name`` with rclpy Parameters or rcl_interfaces/Parameter messages as
+        given (e.g. typed the way ``ros2 param load`` types them); returns the SetParametersResult list."""
         from rclpy.parameter_client import AsyncParameterClient
 
         client = AsyncParameterClient(self.node, node_name)
