@@ -191,6 +191,10 @@ def _coerce(cls: type, name: str, value: Any, prefix: str) -> Any:
     raise ValueError(f"{prefix}.{name}: unsupported field type {type(default).__name__}")  # pragma: no cover
 
 
+_REMOVED = {"z4_tau": "removed: it had no effect (SPEC 4.2a); delete the key"}
+"""Settings that no longer exist, with what to do: a file that still gives one is refused with this."""
+
+
 def _section(cls: type, data: Any, prefix: str):
     if data is None:
         data = {}
@@ -198,6 +202,9 @@ def _section(cls: type, data: Any, prefix: str):
         raise ValueError(f"{prefix} must be a mapping, got {type(data).__name__}")
     names = {f.name for f in fields(cls)} - _DERIVED.get(prefix.split(".")[-1], set())
     unknown = sorted(set(data) - names)
+    for k in unknown:
+        if k in _REMOVED:
+            raise ValueError(f"{prefix}.{k}: {_REMOVED[k]}")
     if unknown:
         raise ValueError(f"{prefix}: unknown key(s) {unknown}; allowed: {sorted(names)}")
     kw = {k: _coerce(cls, k, v, prefix) for k, v in data.items()}

@@ -102,9 +102,6 @@ class StandstillParams:
     stuck_periods: int = setting(3, "Periods the position must stay inside the tolerance before the axis is "
                                  "taken as stuck (SPEC 4.2a)", unit="periods", range=(1, 100_000),
                                  read_only=False)
-    z4_tau: float = setting(0.2, "Inactive: no effect, accepted only so that older configuration files and "
-                            "tuning records that give it still load (SPEC 4.2a)", unit="s", range=(0.0, 1e3),
-                            open_low=True, read_only=False)
     stuck_reset: bool = setting(True, "While stuck, reset the ESO to rest at the measured position (no z4 "
                                 "wind-up on stiction, SPEC 4.2a)", read_only=False)
     force_hold: bool = setting(True, "Hold by hydraulic-force control with slip re-centring; false: the MPC "

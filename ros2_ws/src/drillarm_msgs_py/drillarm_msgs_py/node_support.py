@@ -65,8 +65,7 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
                 d.type = ParameterType.PARAMETER_INTEGER_ARRAY
                 # `cpus: []` in a parameter file (a ros2 param dump): rcl gives it no type (NOT_SET),
                 # which would leave the parameter uninitialised; it is the empty list
-                ov = getattr(node, "_parameter_overrides", {}).get(name)
-                empty = ov is not None and ov.value is None
+                empty = _override(node, name, _NO_OVERRIDE) is None
                 v = node.declare_parameter(name, [] if empty else list(getattr(defaults, f.name)), d,
                                            ignore_override=empty).value
                 v = tuple(int(c) for c in (v or ()))
@@ -82,11 +81,15 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
     return settings if active else None
 
 
-def _override(node, name: str):
-    """The value given for ``name`` by a parameter file or ``-p`` (None if none). rclpy keeps them in
-    ``Node._parameter_overrides`` (no public accessor in rclpy 7.1); read only here."""
+_NO_OVERRIDE = object()
+"""``_override``'s answer for "no value given" when None is a value (an untyped ``[]``)."""
+
+
+def _override(node, name: str, missing=None):
+    """The value given for ``name`` by a parameter file or ``-p`` (``missing`` if none). rclpy keeps
+    them in ``Node._parameter_overrides`` (no public accessor in rclpy 7.1); read only here."""
     ov = getattr(node, "_parameter_overrides", {}).get(name)
-    return None if ov is None else ov.value
+    return missing if ov is None else ov.value
 
 
 def declare_setting(node, name: str, cls, field_name: str, default):

@@ -8,7 +8,8 @@ three cases, each normalised on its own (:class:`CaseSumObjective`, ``TUNING_CAS
 - the small-signal precision case (``tune_slew`` / ``tune_pitch``): a quintic move well inside the
   valve's speed limit and a load step during the hold, 3 s. Tuned on the step tests alone, PSO
   dropped Q (errors at the 1e-6 rad level are invisible next to the rate-limited transient) and
-  the slew set came out ~25x worse than the untuned ltv_mpc on paper_slew;
+  the slew set came out much worse than the untuned ltv_mpc on paper_slew (figures in
+  docs/tuning/README.md, "Decision");
 - the same precision case on bolt_pattern's field plant (``tune_slew_field`` /
   ``tune_pitch_field``: off nominal, sensor resolution and noise on): tuned on the nominal,
   noise-free cases alone, PSO pushed Q/R to the top of the box, and that set falls into a
@@ -28,8 +29,8 @@ value of the *untuned* controller (configuration ``ltv_mpc``) on the same case, 
 ``E_T`` and ``E_T0`` are both floored at the sensor resolution of the axis (2 pi / 2^20 rad on
 the slew gear shaft, 1 um on the cylinder, SPEC 2.6): a final error below what a field
 sensor resolves counts as zero error.
-Without the floor the first tuning runs chased sub-resolution final errors (slew: E_T from
-4e-6 to 1.3e-7 rad, 98 % of the gain in J, ITAE almost unchanged).
+Without the floor the tuner chases final errors no field sensor can see (what the first runs
+did: docs/tuning/README.md, "Decision").
 
 Baseline objective (SPEC 4.4, PID and ADRC): ``J_case = ITAE / ITAE_0`` with ``ITAE_0`` the
 value of the baseline with the paper's gains on that case, summed over the same cases
@@ -431,10 +432,8 @@ def evaluation_order(scenarios) -> tuple[int, ...]:
     Off-nominal cases first (a scenario with ``plant`` or ``sensors`` overrides, the field
     cases), then the others as listed. Why: on the field case a poor particle fails (a
     sensor-noise limit cycle, a slow settle) and its running cost passes its personal best
-    early, while every particle scores about the same on the valve-saturated step test.
-    Measured on the slew swarm of the shipped run (iteration 90, 100 particles, each with its
-    personal best as bound, one process): 71 s in the listed order (step, precision, field),
-    55 s field first.
+    early, while every particle scores about the same on the valve-saturated step test. What it
+    saves on the shipped swarms is measured in docs/tuning/README.md ("Runs").
     """
     from drillarm_plant.scenarios import load_scenario
 
