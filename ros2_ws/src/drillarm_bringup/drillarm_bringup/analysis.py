@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 from drillarm_msgs_py import conversions, topics, types
+from drillarm_msgs_py.diagnostics import ControllerStatus
 
 from . import bag as baglib
 from .metrics import METRIC_KEYS, compute_metrics
@@ -218,7 +219,8 @@ def _monitor_fired(diag: list[Any]) -> dict[str, bool]:
         for st in arr.status:
             if st.name.startswith("controller_node/"):
                 axis = st.name.split("/", 1)[1]
-                fired = conversions.diagnostic_values(st).get("controller_status") == "unstable"
+                status = conversions.diagnostic_values(st).get("controller_status")
+                fired = status == ControllerStatus.UNSTABLE
                 out[axis] = out.get(axis, False) or fired
     return out
 

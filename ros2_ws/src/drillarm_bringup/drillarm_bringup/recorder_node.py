@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from drillarm_msgs_py import conversions, qos, topics, types
+from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
 from drillarm_msgs_py.schema import setting
 
 from .bag import BagWriter
@@ -249,11 +250,12 @@ class RunLearner:
         got: dict[str, str] = {}
         for st in msg.status:
             vals = {kv.key: kv.value for kv in st.values}
-            if st.name == "plant_node":
-                if "scenario" in missing and vals.get("scenario"):
-                    got["scenario"] = vals["scenario"]
-                if "mode" in missing and vals.get("clock_mode"):
-                    got["mode"] = vals["clock_mode"]
+            if st.name == PLANT_STATUS:
+                ann = PlantAnnouncement.from_values(vals)
+                if "scenario" in missing and ann.scenario:
+                    got["scenario"] = ann.scenario
+                if "mode" in missing and ann.clock_mode:
+                    got["mode"] = ann.clock_mode
             elif (st.name.startswith("controller_node/") and "controller" in missing
                   and vals.get("controller")):
                 got["controller"] = vals["controller"]

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from drillarm_msgs_py import schema
+from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.schema import setting
 
 from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
@@ -108,7 +109,7 @@ class ADRCController:
         self.u = 0.0
         self.rejected = 0
         self.monitor.reset()
-        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0,
+        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0,
                             "z": self.eso.z.tolist(), "rejected_inputs": 0}
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
@@ -124,7 +125,7 @@ class ADRCController:
         if not finite_measurement(position, p1, p2):
             self.rejected += 1
             i = safe_current(self.dz.command(self.u), self.valve_u_max)
-            self.diagnostics.update(status="rejected_input", rejected_inputs=self.rejected)
+            self.diagnostics.update(status=ControllerStatus.REJECTED_INPUT, rejected_inputs=self.rejected)
             return i
         z = self.eso.z
         v = (p.k1 * (self.v1 - z[0]) + p.k2 * (self.v2 - z[1]) + p.k3 * (self.v3 - z[2]) - z[3]) / p.b0
@@ -138,7 +139,8 @@ class ADRCController:
         if unstable and not np.all(np.isfinite(self.eso.z)):
             self.eso.reset(float(position))
         self.diagnostics = {
-            "status": "unstable" if unstable else "ok", "reason": self.monitor.reason,
+            "status": ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK,
+            "reason": self.monitor.reason,
             "solve_time_s": time.perf_counter() - t0, "fallbacks": 0, "z": self.eso.z.tolist(),
             "rejected_inputs": self.rejected, "u_effective_A": self.u, "td": [self.v1, self.v2, self.v3],
         }

@@ -67,6 +67,7 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -498,43 +499,36 @@ class ControllerNode(Node):
 
     def _on_diagnostics(self, msg) -> None:
         for st in msg.status:
-            if st.name != "plant_node":
+            if st.name != PLANT_STATUS:
                 continue
-            values = {kv.key: kv.value for kv in st.values}
-            if "clock_mode" in values and not self._mode_agreed and not self.done:
-                self._check_plant_mode(values["clock_mode"], values.get("period_s"))
+            ann = PlantAnnouncement.from_values(cv.diagnostic_values(st))
+            if ann.clock_mode is not None and not self._mode_agreed and not self.done:
+                self._check_plant_mode(ann.clock_mode, ann.period_s)
             if self.clock_mode != "realtime":
                 return
-            for kv in st.values:
-                if kv.key == "stamp_origin_ns":
-                    try:
-                        origin = int(kv.value)
-                    except ValueError:
-                        return
-                    if origin > 0 and origin != self._plant_origin_ns:
-                        self._plant_origin_ns = origin
-                        if self._origin_ns is not None and origin != self._origin_ns:
-                            moved = (origin - self._origin_ns) * 1e-9
-                            self.get_logger().warning(f"plant stamp origin moved by {moved:+.3f} s: "
-                                                      "reference time follows the plant's t_k")
-                        self._origin_ns = origin
-                    return
+            origin = ann.stamp_origin_ns
+            if origin is not None and origin > 0 and origin != self._plant_origin_ns:
+                self._plant_origin_ns = origin
+                if self._origin_ns is not None and origin != self._origin_ns:
+                    moved = (origin - self._origin_ns) * 1e-9
+                    self.get_logger().warning(f"plant stamp origin moved by {moved:+.3f} s: "
+                                              "reference time follows the plant's t_k")
+                self._origin_ns = origin
+            return
 
-    def _check_plant_mode(self, mode: str, period: str | None) -> None:
+    def _check_plant_mode(self, mode: str, period: float | None) -> None:
         """The plant's announcement: agree, or refuse (exit 2) when its clock_mode or period is not
-        this node's; a command computed against another time base would be wrong at the valve."""
+        this node's; a command computed against another time base would be wrong at the valve. A
+        period the plant does not announce (or garbles) counts as this node's."""
         self._plant_mode = mode
         fix = ""
         if mode != self.clock_mode:
             fix = (f"plant_node runs clock_mode={mode}, this controller clock_mode={self.clock_mode}: "
                    f"restart the controller with -p clock_mode:={mode}")
         else:
-            try:
-                plant_ns = int(round(float(period) * 1e9)) if period is not None else self.period_ns
-            except ValueError:
-                plant_ns = self.period_ns
+            plant_ns = int(round(period * 1e9)) if period is not None else self.period_ns
             if plant_ns != self.period_ns:
-                fix = (f"plant_node runs period_s={float(period):g} s, this controller "
+                fix = (f"plant_node runs period_s={period:g} s, this controller "
                        f"rate_hz={self.rate_hz:g} (period {self.period_ns * 1e-9:g} s): restart the "
                        f"controller with -p rate_hz:={1e9 / plant_ns:g}")
         if not fix:

@@ -32,6 +32,7 @@ import math
 import time
 
 import numpy as np
+from drillarm_msgs_py.diagnostics import ControllerStatus
 
 from . import kernels as K
 from .base import check_reference_status, finite_measurement
@@ -93,8 +94,8 @@ class EsoMpcController:
         self.dropouts_in_row = 0
         self.steps = 0
         self._was_holding = False
-        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": self.eso.z.tolist(),
-                            "rejected_inputs": 0, "holding": False}
+        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0,
+                            "z": self.eso.z.tolist(), "rejected_inputs": 0, "holding": False}
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
@@ -107,14 +108,14 @@ class EsoMpcController:
             self._p1, self._p2 = float(p1), float(p2)
             z = self.eso.correct_at(y, p1, p2) if self._n_delay else self.eso.correct(y)
             self.dropouts_in_row = 0
-            status = "ok"
+            status = ControllerStatus.OK
         else:
             y = None
             z = (self.eso.skip_correction_at(self._p1, self._p2) if self._n_delay
                  else self.eso.skip_correction())
             self.dropouts += 1
             self.dropouts_in_row += 1
-            status = "rejected_input"
+            status = ControllerStatus.REJECTED_INPUT
         pm1, pm2 = self._p1, self._p2
         f_h = sup.hydraulic_force(pm1, pm2)
         stuck = False
@@ -161,8 +162,8 @@ class EsoMpcController:
             du = self.mpc.solve(x0, float(z[3]), self.u, pm1, pm2, w_seq, ref_eff)
             u_des = self.u + du
             info = self.mpc.last_info
-            if info["fallback"] is not None and status == "ok":
-                status = "fallback"
+            if info["fallback"] is not None and status == ControllerStatus.OK:
+                status = ControllerStatus.FALLBACK
         i = self.dz.command(u_des)
         lo, hi = self.i - self.du_max, self.i + self.du_max
         i = lo if i < lo else hi if i > hi else i
@@ -208,7 +209,8 @@ class EsoMpcController:
         self._force_drives.reset(0.0)
         self.mpc.reset()
         self._was_holding = False
-        self.diagnostics = {"status": "sensor_lost" if status != "ok" else "estimator_reset",
+        self.diagnostics = {"status": (ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
+                                       else ControllerStatus.ESTIMATOR_RESET),
                             "solve_time_s": time.perf_counter() - t0, "fallbacks": self.mpc.fallbacks,
                             "z": self.eso.z.tolist(), "rejected_inputs": self.dropouts, "holding": False}
         return 0.0

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from drillarm_msgs_py import schema
+from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.schema import setting
 
 from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
@@ -78,7 +79,7 @@ class PIDController:
         self.u = 0.0
         self.rejected = 0
         self.monitor.reset()
-        self.diagnostics = {"status": "ok", "solve_time_s": 0.0, "fallbacks": 0, "z": [],
+        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0, "z": [],
                             "rejected_inputs": 0}
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
@@ -87,7 +88,7 @@ class PIDController:
         if not finite_measurement(position, p1, p2):
             self.rejected += 1
             i = safe_current(self.dz.command(self.u), self.valve_u_max)
-            self.diagnostics.update(status="rejected_input", rejected_inputs=self.rejected)
+            self.diagnostics.update(status=ControllerStatus.REJECTED_INPUT, rejected_inputs=self.rejected)
             return i
         p = self.p
         e = float(r[0]) - float(position)
@@ -109,7 +110,8 @@ class PIDController:
         unstable = self.monitor.check(e, self.integral, self.d_filt)
         i = safe_current(self.dz.command(self.u), self.valve_u_max)
         self.diagnostics = {
-            "status": "unstable" if unstable else "ok", "reason": self.monitor.reason,
+            "status": ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK,
+            "reason": self.monitor.reason,
             "solve_time_s": time.perf_counter() - t0, "fallbacks": 0, "z": [],
             "rejected_inputs": self.rejected, "u_effective_A": self.u,
         }

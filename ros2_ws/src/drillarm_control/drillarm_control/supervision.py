@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.timing import DelayStats
 
 from .axis_reference import AxisReference, ReferenceSet
@@ -267,12 +268,13 @@ class AxisSupervisor:
         step or after a clip, a non-finite output, an off-grid sample or a controller status other than
         ok."""
         c = self.counters
-        status = self.last_diag.get("status", "ok")
+        status = self.last_diag.get("status", ControllerStatus.OK)
         if self.fault is not None:
             return "ERROR", self.fault.value + ": valve command 0 A"
         if c.steps == 0:
             return "WARN", "waiting for samples"
-        if status not in ("ok", None) or c.reference_clipped or c.nonfinite_outputs or c.off_grid_samples:
+        if (status not in (ControllerStatus.OK, None) or c.reference_clipped or c.nonfinite_outputs
+                or c.off_grid_samples):
             return "WARN", f"controller status {status}"
         return "OK", "ok"
 
@@ -286,7 +288,7 @@ class AxisSupervisor:
         """
         c = self.counters
         d = self.last_diag
-        status = d.get("status", "ok")
+        status = d.get("status", ControllerStatus.OK)
         return {"controller": controller, "kind": kind, "steps": c.steps,
                 "solve_time_s": float(d.get("solve_time_s", 0.0)),
                 "solve_time_mean_s": c.solve_time_sum_s / c.steps if c.steps else 0.0,

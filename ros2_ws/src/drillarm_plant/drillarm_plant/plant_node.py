@@ -54,6 +54,7 @@ from dataclasses import fields, replace
 from drillarm_description.params import PlantParams
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -700,14 +701,15 @@ class PlantNode(Node):
             worst, node_msg = "ERROR", "controller lost: free run with centred valves"
         else:
             node_msg = self.mode
+        announced = PlantAnnouncement(
+            clock_mode=self.clock_mode, period_s=p.period_s, scenario=p.scenario.name, mode=self.mode,
+            stamp_origin_ns=self.t0_wall_ns if self.clock_mode == "realtime" else 0)
         statuses.append(cv.diagnostic_status(
-            "plant_node", "drillarm", worst, node_msg,
-            {"mode": self.mode, "clock_mode": self.clock_mode, "period_s": p.period_s,
-             "scenario": p.scenario.name,
+            PLANT_STATUS, "drillarm", worst, node_msg,
+            {**announced.values(),
              "periods": p.k, "sim_time_s": p.t, "wall_s": wall, "waiting_time_s": self.waiting_s,
              "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end,
              "skipped_samples": self.skipped,
-             "stamp_origin_ns": self.t0_wall_ns if self.clock_mode == "realtime" else 0,
              "late_samples": self.lateness.count_above(p.period_s),
              **self.lateness.summary("publish_lateness"), **self.tick_gap.summary("tick_interval")}))
         self.pub_diag.publish(cv.diagnostic_array(ns, statuses))

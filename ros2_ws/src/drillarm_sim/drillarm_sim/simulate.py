@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from drillarm_bringup.metrics import compute_metrics
 from drillarm_control.configs import load_config, make_controller
+from drillarm_msgs_py.diagnostics import ControllerStatus
 
 from .closed_loop import ClosedLoop
 
@@ -178,7 +179,7 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
             if zl:
                 zrec[a][k] = zl
             hold[a][k] = bool(d.get("holding", False))
-            if d.get("status") == "unstable":
+            if d.get("status") == ControllerStatus.UNSTABLE:
                 unstable[a] = True
 
     def after(k):
