@@ -9,13 +9,12 @@ leaves the bag byte for byte as it was; restarted with the default name it start
 Figures: seconds of data read back, the tail lost to the kill.
 
 Known limitation (README, "Known limitations"): one CI run saw the plant fall 2 s behind three times
-after the kill, then publish nothing more. The cause is not proven. It fits Fast DDS's shared-memory
-transport with a SIGKILLed reader (a writer's ``publish`` stalls on the dead reader's port); under
-``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps uses shared memory whatever
-``FASTDDS_BUILTIN_TRANSPORTS`` or an XML profile says (measured: the segments are mapped). When the
-plant has not ended within PLANT_END_S, the test records the state of every plant thread (running
-or blocked, and in which kernel function) as a figure, still checks the killed bag (which needs no
-DDS), and ends as an expected failure that names the stall, not as a pass.
+after the kill, then publish nothing more. A reader that stops taking messages can block a writer's
+``publish`` for about 1 s per call (scripts/kill_probe.py reproduces it); it is open. Whether that
+was all of the CI stall is not proven: when the plant has not ended within
+PLANT_END_S, the test records the state of every plant thread (running or blocked, and in which
+kernel function) as a figure, still checks the killed bag (which needs no DDS), and ends as an
+expected failure that names the stall, not as a pass.
 """
 from __future__ import annotations
 
@@ -108,7 +107,7 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
                       "plant stalled after the kill (README, Known limitations)",
                       {**figs, "plant_stalled_after_s": PLANT_END_S, "plant_threads": stalled["threads"]})
         pytest.xfail(f"plant_node did not end within {PLANT_END_S:g} s after a recorder was SIGKILLed: "
-                     f"the graph stall of README, Known limitations (suspected: Fast DDS shm); threads "
+                     f"the graph stall of README, Known limitations; threads "
                      f"{[(t['name'], t['state'], t['wchan']) for t in stalled['threads']]}; log tail "
                      f"{stalled['log_tail']!r}")
     # --- the restarted recorders: new bags, finalised, with the rest of the run ------------------
