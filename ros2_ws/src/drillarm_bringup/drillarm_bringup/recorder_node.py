@@ -249,7 +249,7 @@ class RunLearner:
             return
         got: dict[str, str] = {}
         for st in msg.status:
-            vals = {kv.key: kv.value for kv in st.values}
+            vals = conversions.diagnostic_values(st)
             if st.name == PLANT_STATUS:
                 ann = PlantAnnouncement.from_values(vals)
                 if "scenario" in missing and ann.scenario:

@@ -67,7 +67,7 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
+from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -105,7 +105,6 @@ from .motion import MotionSettings, axis_limits, default_motion
 from .supervision import AxisSupervisor, Event, EventKind, InputFault
 from .trajectory import AxisTrajectory, TrajectoryPoint
 
-CLOCK_MODES = ("lockstep", "realtime")
 TRIGGERS = ("arrival", "timer")
 """Real time: what starts a control step (parameter realtime_trigger)."""
 STALE_CHECK_PERIOD_S = 0.002

@@ -1,5 +1,5 @@
-"""Typed records of what the nodes say on /diagnostics (SPEC 8): status names, the controller's
-status values, and the plant's announcement.
+"""Typed records of what the nodes say on /diagnostics (SPEC 8): the plant's status name, the
+controller's status values, and the plant's announcement.
 
 The nodes publish ``diagnostic_msgs/DiagnosticArray`` (string key/values, conversions.py). What a
 reader acts on is typed here, once, for the writer and every reader: a misspelt key or status is
@@ -20,13 +20,9 @@ from typing import Any
 
 PLANT_STATUS = "plant_node"
 """Name of the plant's node-level status (the announcement and the run's timing figures)."""
-RECORDER_STATUS = "recorder"
-"""Name of the recorder's status."""
-
-
-def controller_status_name(axis: str) -> str:
-    """Name of the controller's status of one axis: ``controller_node/<axis>``."""
-    return f"controller_node/{axis}"
+CLOCK_MODES = ("lockstep", "realtime")
+"""The two clock modes of the graph (SPEC 8): the choices of plant_node's and controller_node's
+``clock_mode``, and what the plant announces."""
 
 
 class ControllerStatus(StrEnum):
@@ -43,10 +39,6 @@ class ControllerStatus(StrEnum):
     """A non-finite estimate: valve closed, estimator reset at the measurement."""
     UNSTABLE = "unstable"
     """The divergence monitor fired (PID, ADRC)."""
-
-
-CLOCK_MODES = ("lockstep", "realtime")
-"""The two clock modes of the graph (SPEC 8)."""
 
 
 @dataclass(frozen=True)

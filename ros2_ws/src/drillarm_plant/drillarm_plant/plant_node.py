@@ -54,7 +54,7 @@ from dataclasses import fields, replace
 from drillarm_description.params import PlantParams
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
+from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -80,7 +80,6 @@ from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
 from .sensors import DROPOUT_MODES, SensorParams
 
-CLOCK_MODES = ("lockstep", "realtime")
 DIAG_EVERY_PERIODS = 100
 """Diagnostics period in lockstep and free run, control periods."""
 DIAG_WALL_PERIOD_S = 0.1
