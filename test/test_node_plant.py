@@ -213,6 +213,40 @@ def test_realtime_watchdog_centres_valve(start_node, graph):
     assert all((s - stamps[0]) % PERIOD_NS == 0 for s in stamps)  # t0_wall + t_k
 
 
+@pytest.mark.realtime   # wall-clock plant (SPEC 9.2): what is asserted holds on any scheduler
+def test_realtime_refuses_commands_stamped_older_than_the_watchdog_timeout(start_node, graph):
+    """A command is valid for watchdog_timeout_s after the stamp of the sample it answers (SPEC 9.1):
+    answers stamped 2 s before their sample never reach the valve, however they are delivered; answers
+    with the sample's own stamp do."""
+    pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
+    truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
+    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+    age_ns = {"v": 2_000_000_000}  # 4x the 0.5 s timeout below
+
+    def answer(m):
+        pub.publish(cv.valve_current_msg("slew", cv.stamp_to_ns(m.header.stamp) - age_ns["v"], 0.003))
+    graph.subscribe(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP, answer)
+    # timeout 0.5 s, not the 0.05 s default: the fresh answers come from this test process, whose
+    # latency on a loaded machine can exceed 50 ms; the stale ones are 2 s old whatever the latency
+    p = start_node("drillarm_plant", "plant_node",
+                   {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.5,
+                    "start_delay_s": 0.2, "duration_s": 3600.0})  # outlasts the test
+    applied = lambda: [cv.named_vector_values(m)["applied_current"] for m in truth]  # noqa: E731
+
+    def last_slew():
+        st = rosgraph.diagnostic_statuses(diag, "plant_node/slew")
+        return st[-1] if st else (0, "", {"stale_commands": "0"})
+    assert graph.spin_until(lambda: int(last_slew()[2]["stale_commands"]) >= 300, 120, alive=[p]), p.output()
+    assert len(truth) > 300 and set(applied()) == {0.0}, "a stale command reached the valve"
+    level, msg, values = last_slew()
+    assert level == 1 and int(values["commands"]) >= int(values["stale_commands"]), (level, msg, values)
+    assert "before its arrival refused" in p.output()
+    # the same answers with the stamp of the sample they answer: applied
+    age_ns["v"] = 0
+    n = len(truth)
+    assert graph.spin_until(lambda: 0.003 in applied()[n:], 60, alive=[p]), "fresh commands never applied"
+
+
 @pytest.mark.parametrize("params, reason", [
     ({"scenario": "no_such_scenario"}, r"unknown scenario 'no_such_scenario'"),
     ({"clock_mode": "fast"}, r"clock_mode must be one of"),

@@ -17,8 +17,10 @@ Clock protocols (docs/SPEC.md; the what, not the why, is summarised here):
   ``exit_at_end``, else stays with sim time paused and republishes its diagnostics;
 - realtime (``clock_mode: realtime``, SPEC 9.1): a wall-clock timer at ``period_s``, the latest
   command held, a late tick caught up (every missed period integrated, only the newest sample
-  sent, a lag beyond ``MAX_LAG_S`` given up as ``overruns``), the watchdog centring a valve whose
-  command is older than ``watchdog_timeout_s``; it exits at the end of the scenario;
+  sent, a lag beyond ``MAX_LAG_S`` given up as ``overruns``); a command is valid for
+  ``watchdog_timeout_s`` after the stamp of the sample it answers: one already older on arrival is
+  refused (``stale_commands``), and the watchdog centres a valve whose newest command is older
+  (:mod:`drillarm_plant.command_gate`, SPEC 9.1); it exits at the end of the scenario;
 - both announce ``clock_mode``, ``period_s`` and ``stamp_origin_ns`` on /diagnostics before the
   first sample (SPEC 8, mode agreement); after a centring the valve re-engages at most
   ``REENGAGE_DU_A`` per period (soft start, SPEC 8.2).
@@ -34,7 +36,7 @@ period that ended at t_k, [t_(k-1), t_k] (``Plant.truth()``).
 
 Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in real time):
 one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
-late_commands, watchdog_trips, applied_current_A, silenced_samples) and one for the node
+late_commands, stale_commands, watchdog_trips, applied_current_A, silenced_samples) and one for the node
 (mode, periods, sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands,
 controller_losses, overruns, skipped_samples, stamp_origin_ns and, in real time,
 ``publish_lateness_*`` (p50/p99/max/mean, s), ``late_samples`` and ``tick_interval_*``).
@@ -48,7 +50,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from collections import deque
 from dataclasses import fields, replace
 
 from drillarm_description.params import PlantParams
@@ -75,6 +76,7 @@ from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
+from .command_gate import CommandGate, Verdict
 from .plant import Plant
 from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
@@ -110,10 +112,10 @@ RUNTIME = ("lockstep_timeout_s", "watchdog_timeout_s", "exit_at_end")
 
 
 class _AxisStats:
-    __slots__ = ("commands", "rejected", "clamped", "late", "trips", "tripped", "silenced")
+    __slots__ = ("commands", "rejected", "clamped", "late", "stale", "trips", "tripped", "silenced")
 
     def __init__(self):
-        self.commands = self.rejected = self.clamped = self.late = self.trips = self.silenced = 0
+        self.commands = self.rejected = self.clamped = self.late = self.stale = self.trips = self.silenced = 0
         self.tripped = False
 
 
@@ -132,11 +134,11 @@ class PlantNode(Node):
         self.period_ns = p.period_ns
         self.n_end = int(round(self.duration_s / p.period_s))
         self.stats = {a: _AxisStats() for a in self.axes}
-        self._current = dict.fromkeys(self.axes, 0.0)       # held valid current per axis, A
+        # per axis: the held valid current, the command age rule and the watchdog (SPEC 9.1)
+        self._gate = {a: CommandGate(self.u_max, self.watchdog_timeout_s, MAX_LAG_S) for a in self.axes}
         self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
-        self._last_cmd_wall = dict.fromkeys(self.axes, -math.inf)
-        # real time / free run: (monotonic arrival, current) of the valid commands of the last MAX_LAG_S
-        self._cmd_hist: dict[str, deque] = {a: deque() for a in self.axes}
+        self._rt_origin_wall = 0.0       # real time / free run: monotonic time sample _rt_origin_k was due
+        self._rt_origin_k = 0
         self._ramping: set[str] = set()   # axes re-engaging after a centring (REENGAGE_DU_A per period)
         self._fresh: set[str] = set()     # axes with a valid command since their last centring
         self._ramp_end: dict[str, int] = {}   # axis -> period index where its soft start ends
@@ -200,8 +202,10 @@ class PlantNode(Node):
         self.lockstep_timeout_s = P("lockstep_timeout_s", 1.0, "lockstep: wall time to wait for the "
                                     "commands of a sample before the controller counts as lost, s",
                                     read_only=False, frange=(1e-3, 3600.0))
-        self.watchdog_timeout_s = P("watchdog_timeout_s", 0.05, "realtime/free run: a valve whose last "
-                                    "command is older than this (wall time) is centred, s",
+        self.watchdog_timeout_s = P("watchdog_timeout_s", 0.05, "realtime/free run: a command is valid for "
+                                    "this long after the stamp of the sample it answers; one older on "
+                                    "arrival is refused, and a valve whose newest command is older is "
+                                    "centred (watchdog), s",
                                     read_only=False, frange=(1e-4, 3600.0))
         self.wait_subs = P("wait_for_subscribers", 1, "lockstep/realtime start only when every sensor topic "
                            "has this many matched subscriptions (launcher: 2 with the recorder)",
@@ -299,6 +303,8 @@ class PlantNode(Node):
                 return SetParametersResult(successful=False, reason=why)
         for prm in params:
             setattr(self, prm.name, prm.value)
+        for g in self._gate.values():
+            g.timeout_s = self.watchdog_timeout_s
         return SetParametersResult(successful=True)
 
     # --- endpoints --------------------------------------------------------------------------
@@ -412,20 +418,32 @@ class PlantNode(Node):
         if lock and ns != t_expect:
             st.late += 1  # not an answer to the current sample (old, duplicate or from the future)
             return
-        if not math.isfinite(u):
+        gate = self._gate[axis]
+        now = time.monotonic()
+        if self.mode in ("realtime", "free_run"):
+            due = self._due_wall(ns)
+        elif self.mode == "lockstep":
+            due = now  # the answer to the current sample
+        else:
+            due = -math.inf  # realtime, not started: there is no sample to answer yet
+        verdict = gate.offer(ns, due, now, u, record=self.mode in ("realtime", "free_run"))
+        if verdict.applied:
+            if verdict is Verdict.CLAMPED:
+                st.clamped += 1
+            self._fresh.add(axis)
+        elif verdict is Verdict.NONFINITE:
             st.rejected += 1
             if st.rejected == 1 or st.rejected % 1000 == 0:
                 self.get_logger().warning(f"{axis}: non-finite valve current {u!r} ignored ({st.rejected} "
-                                          f"so far); the valve keeps {self._current[axis]!r} A")
+                                          f"so far); the valve keeps {gate.current!r} A")
+        elif verdict is Verdict.STALE:
+            st.stale += 1
+            if st.stale == 1 or st.stale % 1000 == 0:
+                self.get_logger().warning(
+                    f"{axis}: command {u!r} A stamped {(now - due) * 1e3:.1f} ms before its arrival refused "
+                    f"(valid {self.watchdog_timeout_s} s after its stamp; {st.stale} so far)")
         else:
-            if u > self.u_max or u < -self.u_max:
-                st.clamped += 1
-                u = self.u_max if u > 0 else -self.u_max
-            self._current[axis] = u
-            self._fresh.add(axis)
-            self._last_cmd_wall[axis] = now = time.monotonic()
-            if self.mode in ("realtime", "free_run"):
-                self._cmd_hist[axis].append((now, u))
+            st.late += 1  # not newer than the newest accepted command
         if self.mode in ("lockstep", "free_run") and ns == t_expect:
             self._answered[axis] = True
             if all(self._answered.values()):
@@ -433,9 +451,18 @@ class PlantNode(Node):
                     self._resume_lockstep()
                 self._lockstep_advance()
 
+    def _due_wall(self, ns: int) -> float:
+        """Real time / free run: monotonic time (s) the sample stamped ``ns`` was due (SPEC 9.1)."""
+        origin = self.t0_wall_ns if self.clock_mode == "realtime" else 0
+        k = (ns - origin) / self.period_ns
+        return self._rt_origin_wall + (k - self._rt_origin_k) * self.plant.period_s
+
+    def _held(self) -> dict[str, float]:
+        return {a: g.current for a, g in self._gate.items()}
+
     def _lockstep_advance(self) -> None:
         self.waiting_s += time.monotonic() - self._sample_wall
-        if self._step(self._current):
+        if self._step(self._held()):
             self._finish()
         else:
             self._publish_sample()
@@ -446,8 +473,8 @@ class PlantNode(Node):
         self._last_diag_wall = self.start_wall
         self.t0_wall_ns = self.get_clock().now().nanoseconds
         now = time.monotonic()
-        for a in self.axes:
-            self._last_cmd_wall[a] = now  # the watchdog counts from the start
+        for g in self._gate.values():
+            g.start(now)  # the watchdog counts from the start
         if self.clock_mode == "lockstep":
             self.mode = "lockstep"
         else:
@@ -477,10 +504,8 @@ class PlantNode(Node):
         self.get_logger().warning(
             f"no command for t = {self.t_pub * 1e-9:.6f} s on {missing} within {self.lockstep_timeout_s} s: "
             "controller lost, valves centred (0 A), free run at real-time pace")
-        for a in self.axes:
-            self._current[a] = 0.0
-            self._last_cmd_wall[a] = -math.inf
-            self._cmd_hist[a].clear()
+        for g in self._gate.values():
+            g.reset()
         self._centred(self.axes)
         self.waiting_s += time.monotonic() - self._sample_wall
         self.mode = "free_run"
@@ -518,7 +543,8 @@ class PlantNode(Node):
         currents = {}
         for a in self.axes:
             st = self.stats[a]
-            if now - self._last_cmd_wall[a] > self.watchdog_timeout_s:
+            gate = self._gate[a]
+            if gate.expired(now):
                 if not st.tripped:
                     st.tripped = True
                     st.trips += 1
@@ -526,11 +552,11 @@ class PlantNode(Node):
                     if rt:
                         self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
                                                   "watchdog centres the valve (0 A)")
-                self._current[a] = 0.0
+                gate.current = 0.0
             elif st.tripped:
                 st.tripped = False
                 self.get_logger().info(f"{a}: commands again, watchdog released")
-            currents[a] = self._current[a]
+            currents[a] = gate.current
         # catch up: every period is integrated and its ground truth published; only the newest
         # sensor/pressure sample goes out (the older ones are stale). Each earlier period of the
         # burst gets the command that was the latest when that period ended (replayed from the
@@ -543,10 +569,8 @@ class PlantNode(Node):
             self._publish_sample(sensors=last)
             if not last:
                 self.skipped += 1
-        cutoff = now - MAX_LAG_S
-        for h in self._cmd_hist.values():
-            while len(h) >= 2 and h[1][0] <= cutoff:
-                h.popleft()
+        for g in self._gate.values():
+            g.prune(now)
         if rt:
             due = self._rt_origin_wall + (self.plant.k - self._rt_origin_k) * period
             self.lateness.add(time.monotonic() - due)
@@ -591,16 +615,7 @@ class PlantNode(Node):
         than the watchdog timeout)."""
         t_end = self._rt_origin_wall + (self.plant.k + 1 - self._rt_origin_k) * self.plant.period_s
         t_end = min(t_end, now)
-        out = {}
-        for a in self.axes:
-            h = self._cmd_hist[a]
-            u, t = (self._current[a], self._last_cmd_wall[a]) if not h else (0.0, -math.inf)
-            for ti, ui in h:  # oldest first
-                if ti > t_end:
-                    break
-                t, u = ti, ui
-            out[a] = u if t_end - t <= self.watchdog_timeout_s else 0.0
-        return out
+        return {a: g.replayed(t_end) for a, g in self._gate.items()}
 
     def _play_reference(self) -> None:
         """Scenario player (SPEC 4.6, drillarm_plant.scenario_player): each new subscriber of
@@ -685,13 +700,14 @@ class PlantNode(Node):
         worst = "OK"
         for a in self.axes:
             st = self.stats[a]
-            level = "WARN" if (st.tripped or st.rejected or st.clamped) else "OK"
+            level = "WARN" if (st.tripped or st.rejected or st.clamped or st.stale) else "OK"
             msg = ("watchdog: valve centred" if st.tripped
                    else "bad commands seen" if level == "WARN" else "ok")
             statuses.append(cv.diagnostic_status(
                 f"plant_node/{a}", f"drillarm/{a}", level, msg,
                 {"commands": st.commands, "rejected_nonfinite": st.rejected, "clamped": st.clamped,
-                 "late_commands": st.late, "watchdog_trips": st.trips, "watchdog_active": st.tripped,
+                 "late_commands": st.late, "stale_commands": st.stale, "watchdog_trips": st.trips,
+                 "watchdog_active": st.tripped,
                  "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced,
                  "reengage_ramped_periods": self.ramped[a]}))
             if level != "OK":
