@@ -31,6 +31,7 @@ from typing import Any
 
 from drillarm_bringup import graph
 from drillarm_bringup.graph import executable, param_value, ros_args  # noqa: F401 - the tests' names
+from drillarm_msgs_py import realtime
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "drillarm-ros-domains"
 
@@ -142,7 +143,9 @@ class NodeProcess(graph.NodeProcess):
         super().__init__(node_name or name, package, name, dict(params or {}), list(params_files),
                          remap=node_name is not None, extra_args=list(extra_args), log_path=Path(log_path),
                          stop_timeout_s=15.0)
-        self.start(env=ros_env(domain_id, env))
+        # a realtime node publishes asynchronously, as the launcher starts it (SPEC 9.1)
+        extra = {**realtime.process_env(str(self.params.get("clock_mode", ""))), **(env or {})}
+        self.start(env=ros_env(domain_id, extra))
 
     def wait(self, timeout_s: float | None = 60.0) -> int | None:
         """Exit code, or None if still running after ``timeout_s`` (a test never waits forever)."""

@@ -33,6 +33,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from drillarm_msgs_py import realtime
 from drillarm_plant.scenarios import list_scenarios, load_scenario
 
 from .graph import ComposedProcess, NodeProcess, wait_any_exit
@@ -219,6 +220,7 @@ def run_graph(spec: RunSpec) -> Path:
     spec.out_dir.mkdir(parents=True, exist_ok=True)
     procs, host = make_processes(spec)
     env = _env()
+    env.update(realtime.process_env(spec.mode, env))  # asynchronous publication in realtime (SPEC 9.1)
     started: list[NodeProcess] = []
     interrupted = False
 

@@ -23,6 +23,12 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+PUBLICATION_MODE_VAR = "RMW_FASTRTPS_PUBLICATION_MODE"
+REALTIME_PROCESS_ENV = {PUBLICATION_MODE_VAR: "ASYNCHRONOUS"}
+"""Environment of a realtime node process (SPEC 9.1, Publication): rmw_fastrtps publishes from a
+writer thread, so a reader process that stops taking messages cannot block the loop's ``publish``
+(README, Known limitations); the plant's command age rule keeps the delay this can add away from
+the valve. It must be set before the process creates its first node, hence in the environment."""
 MCL_CURRENT, MCL_FUTURE = 1, 2
 """mlockall(2) flags (Linux)."""
 PRIORITY_RANGE = (0, 98)
@@ -118,3 +124,27 @@ def apply(settings: RealtimeSettings) -> RealtimeReport:
         gc.disable()
         rep.applied.append("GC frozen")
     return rep
+
+
+def process_env(clock_mode: str, environ: dict[str, str] | None = None) -> dict[str, str]:
+    """The variables to add to a node process's environment for ``clock_mode`` (SPEC 9.1): the
+    realtime ones that ``environ`` (default ``os.environ``) does not set already (an explicit choice
+    wins, e.g. a benchmark comparing both publication modes)."""
+    env = os.environ if environ is None else environ
+    if clock_mode != "realtime":
+        return {}
+    return {k: v for k, v in REALTIME_PROCESS_ENV.items() if k not in env}
+
+
+def publication_warning(environ: dict[str, str] | None = None) -> str | None:
+    """A warning for a realtime process whose rmw_fastrtps publishes synchronously, else None."""
+    env = os.environ if environ is None else environ
+    if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+        return None
+    mode = env.get(PUBLICATION_MODE_VAR, "")
+    if mode.upper() == "ASYNCHRONOUS":
+        return None
+    return (f"{PUBLICATION_MODE_VAR} is {mode or 'unset'}: with synchronous publication a reader process "
+            "that stops taking messages can block this node's publish() for up to 1 s (README, Known "
+            f"limitations); start realtime nodes with {PUBLICATION_MODE_VAR}=ASYNCHRONOUS (the launcher "
+            "does)")
