@@ -175,9 +175,7 @@ def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node
     assert any(lv == 2 and msg.startswith("controller lost") for lv, msg, _ in statuses)
 
 
-@pytest.mark.skip(reason="open defect (issue #12): on the slow 2-core machine of the last session the plant "
-                  "received the test process's resumed commands only sporadically (watchdog re-tripped, "
-                  "with SCHED_FIFO and without); the watchdog is also exercised by the realtime fault tests")
+@pytest.mark.realtime   # wall-clock plant (SPEC 9.2)
 def test_realtime_watchdog_centres_valve(start_node, graph):
     pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
     truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
