@@ -101,12 +101,14 @@ def diag_counters(bag: Path) -> dict[str, list[tuple[float, float]]]:
     """(receive time s since the first, value) of the timing counters on /diagnostics."""
     from drillarm_bringup import analysis
     from drillarm_bringup import bag as baglib
+    from drillarm_msgs_py import diagnostics as dg
 
-    keys = {"controller_node/slew": ("deadline_misses", "skipped_samples", "late_answers", "stale_events"),
-            "controller_node/pitch": ("deadline_misses", "skipped_samples", "late_answers", "stale_events"),
-            "plant_node": ("late_samples", "skipped_samples", "overruns"),
-            "plant_node/slew": ("watchdog_trips",), "plant_node/pitch": ("watchdog_trips",),
-            "recorder": ("gaps", "loss_gaps")}
+    timing = ("deadline_misses", "skipped_samples", "late_answers", "stale_events")
+    keys = {dg.controller_status("slew"): timing, dg.controller_status("pitch"): timing,
+            dg.PLANT_STATUS: ("late_samples", "skipped_samples", "overruns"),
+            dg.plant_axis_status("slew"): ("watchdog_trips", "stale_commands"),
+            dg.plant_axis_status("pitch"): ("watchdog_trips", "stale_commands"),
+            dg.RECORDER_STATUS: ("gaps", "loss_gaps")}
     store = analysis._typestore(baglib.mcap_files(bag))
     out: dict[str, list[tuple[float, float]]] = {}
     t0 = None

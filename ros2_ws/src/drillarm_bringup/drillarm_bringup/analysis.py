@@ -58,7 +58,13 @@ from typing import Any
 
 import numpy as np
 from drillarm_msgs_py import conversions, topics, types
-from drillarm_msgs_py.diagnostics import ControllerStatus
+from drillarm_msgs_py.diagnostics import (
+    CONTROLLER_PREFIX,
+    PLANT_STATUS,
+    RECORDER_STATUS,
+    ControllerStatus,
+    controller_status,
+)
 
 from . import bag as baglib
 from .metrics import METRIC_KEYS, compute_metrics
@@ -217,8 +223,8 @@ def _monitor_fired(diag: list[Any]) -> dict[str, bool]:
     out: dict[str, bool] = {}
     for arr in diag:
         for st in arr.status:
-            if st.name.startswith("controller_node/"):
-                axis = st.name.split("/", 1)[1]
+            if st.name.startswith(CONTROLLER_PREFIX):
+                axis = st.name[len(CONTROLLER_PREFIX):]
                 status = conversions.diagnostic_values(st).get("controller_status")
                 fired = status == ControllerStatus.UNSTABLE
                 out[axis] = out.get(axis, False) or fired
@@ -414,15 +420,15 @@ def timing_summary(run: RunData) -> dict[str, Any]:
 
     out: dict[str, Any] = {}
     for a in run.axes:
-        c = f"controller_node/{a}"
+        c = controller_status(a)
         if c in d:
             out[a] = {k: last(c, k) for k in ("deadline_misses", "skipped_samples", "steps")}
-    if "plant_node" in d:
-        out["plant"] = {k: last("plant_node", k) for k in (
+    if PLANT_STATUS in d:
+        out["plant"] = {k: last(PLANT_STATUS, k) for k in (
             "publish_lateness_p50_s", "publish_lateness_p99_s", "publish_lateness_max_s",
             "tick_interval_p99_s", "late_samples", "skipped_samples", "overruns", "periods")}
-    if "recorder" in d:
-        out["recorder_loss_gaps"] = last("recorder", "loss_gaps")
+    if RECORDER_STATUS in d:
+        out["recorder_loss_gaps"] = last(RECORDER_STATUS, "loss_gaps")
     return out
 
 
@@ -495,7 +501,7 @@ def report_markdown(scores: Sequence[dict[str, Any]], plots: dict[str, list[str]
                         f"p99 {lat['command_latency_p99_s'] * 1e3:.3f} ms")
             lines.append(txt)
         diag_rows = [(name, k, v) for name, keys in s["diagnostics"].items() for k, v in keys.items()
-                     if name != "recorder" or k in ("gaps", "late", "loss_gaps", "messages")]
+                     if name != RECORDER_STATUS or k in ("gaps", "late", "loss_gaps", "messages")]
         if diag_rows:
             lines += ["", "| diagnostics status | key | last | median | p99 | max |",
                       "|---|---|---|---|---|---|"]

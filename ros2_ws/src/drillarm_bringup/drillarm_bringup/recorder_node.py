@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from drillarm_msgs_py import conversions, qos, topics, types
-from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement
+from drillarm_msgs_py.diagnostics import CONTROLLER_PREFIX, PLANT_STATUS, RECORDER_STATUS, PlantAnnouncement
 from drillarm_msgs_py.schema import setting
 
 from .bag import BagWriter
@@ -256,7 +256,7 @@ class RunLearner:
                     got["scenario"] = ann.scenario
                 if "mode" in missing and ann.clock_mode:
                     got["mode"] = ann.clock_mode
-            elif (st.name.startswith("controller_node/") and "controller" in missing
+            elif (st.name.startswith(CONTROLLER_PREFIX) and "controller" in missing
                   and vals.get("controller")):
                 got["controller"] = vals["controller"]
         if got:
@@ -372,7 +372,7 @@ class Recorder:
 
     def publish_diagnostics(self) -> None:
         level, msg, values = self.status()
-        st = conversions.diagnostic_status("recorder", "drillarm", level, msg, values)
+        st = conversions.diagnostic_status(RECORDER_STATUS, "drillarm", level, msg, values)
         self.diag_pub.publish(conversions.diagnostic_array(time.time_ns(), [st]))
 
     def report(self) -> str:

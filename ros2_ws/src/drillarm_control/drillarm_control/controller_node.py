@@ -67,7 +67,13 @@ from copy import copy
 import numpy as np
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement
+from drillarm_msgs_py.diagnostics import (
+    CLOCK_MODES,
+    PLANT_STATUS,
+    PlantAnnouncement,
+    controller_status,
+    trajectory_status,
+)
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -677,7 +683,7 @@ class ControllerNode(Node):
                                                        else ", not in position")
         ns = (t_rel or 0) + (self._origin_ns or 0)
         self.pub_status[ax.name].publish(cv.diagnostic_array(max(ns, 0), [cv.diagnostic_status(
-            f"controller_node/{ax.name}/trajectory", f"drillarm/{ax.name}", level, text,
+            trajectory_status(ax.name), f"drillarm/{ax.name}", level, text,
             self._status_values(st))]))
 
     @staticmethod
@@ -868,7 +874,7 @@ class ControllerNode(Node):
             level, msg = ax.sup.diagnostic_level()
             traj = self._status_values(ax.ref.status(self._now_rel() or 0))
             statuses.append(cv.diagnostic_status(
-                f"controller_node/{ax.name}", f"drillarm/{ax.name}", level, msg,
+                controller_status(ax.name), f"drillarm/{ax.name}", level, msg,
                 ax.sup.diagnostic_values(self.config.name, self.kind, traj, realtime)))
         self.pub_diag.publish(cv.diagnostic_array(max(ns, 0), statuses))
         # lockstep: on change only, so the bag of a run is the same every time

@@ -1,4 +1,4 @@
-"""Typed records of what the nodes say on /diagnostics (SPEC 8): the plant's status name, the
+"""Typed records of what the nodes say on /diagnostics (SPEC 8): the status names, the
 controller's status values, and the plant's announcement.
 
 The nodes publish ``diagnostic_msgs/DiagnosticArray`` (string key/values, conversions.py). What a
@@ -20,6 +20,25 @@ from typing import Any
 
 PLANT_STATUS = "plant_node"
 """Name of the plant's node-level status (the announcement and the run's timing figures)."""
+RECORDER_STATUS = "recorder"
+"""Name of the recorder's status (messages, gaps, losses)."""
+CONTROLLER_PREFIX = "controller_node/"
+"""Start of the name of every status controller_node publishes."""
+
+
+def plant_axis_status(axis: str) -> str:
+    """Name of the plant's status of ``axis`` (its valve: commands, refusals, watchdog)."""
+    return f"{PLANT_STATUS}/{axis}"
+
+
+def controller_status(axis: str) -> str:
+    """Name of the controller's status of ``axis`` (its step, supervision and timing)."""
+    return f"{CONTROLLER_PREFIX}{axis}"
+
+
+def trajectory_status(axis: str) -> str:
+    """Name of the controller's trajectory status of ``axis`` (SPEC 4.6)."""
+    return f"{CONTROLLER_PREFIX}{axis}/trajectory"
 CLOCK_MODES = ("lockstep", "realtime")
 """The two clock modes of the graph (SPEC 8): the choices of plant_node's and controller_node's
 ``clock_mode``, and what the plant announces."""

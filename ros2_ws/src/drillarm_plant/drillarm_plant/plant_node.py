@@ -55,7 +55,7 @@ from dataclasses import fields, replace
 from drillarm_description.params import PlantParams
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement
+from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement, plant_axis_status
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
@@ -77,6 +77,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .command_gate import CommandGate, Verdict
+from .pacing import WallPacer
 from .plant import Plant
 from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
@@ -137,8 +138,7 @@ class PlantNode(Node):
         # per axis: the held valid current, the command age rule and the watchdog (SPEC 9.1)
         self._gate = {a: CommandGate(self.u_max, self.watchdog_timeout_s, MAX_LAG_S) for a in self.axes}
         self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
-        self._rt_origin_wall = 0.0       # real time / free run: monotonic time sample _rt_origin_k was due
-        self._rt_origin_k = 0
+        self._pacer = WallPacer(p.period_s, MAX_LAG_S)   # real time / free run deadlines (SPEC 9.1)
         self._ramping: set[str] = set()   # axes re-engaging after a centring (REENGAGE_DU_A per period)
         self._fresh: set[str] = set()     # axes with a valid command since their last centring
         self._ramp_end: dict[str, int] = {}   # axis -> period index where its soft start ends
@@ -454,8 +454,7 @@ class PlantNode(Node):
     def _due_wall(self, ns: int) -> float:
         """Real time / free run: monotonic time (s) the sample stamped ``ns`` was due (SPEC 9.1)."""
         origin = self.t0_wall_ns if self.clock_mode == "realtime" else 0
-        k = (ns - origin) / self.period_ns
-        return self._rt_origin_wall + (k - self._rt_origin_k) * self.plant.period_s
+        return self._pacer.due((ns - origin) / self.period_ns)
 
     def _held(self) -> dict[str, float]:
         return {a: g.current for a, g in self._gate.items()}
@@ -490,8 +489,7 @@ class PlantNode(Node):
         self._publish_sample()
 
     def _start_wall_timer(self) -> None:
-        self._rt_origin_wall = time.monotonic()
-        self._rt_origin_k = self.plant.k
+        self._pacer.restart(time.monotonic(), self.plant.k)
         self._last_tick_wall = 0.0
         if self._rt_timer is None:
             self._rt_timer = self.create_timer(self.plant.period_s, self._wall_tick, clock=self._steady)
@@ -525,19 +523,15 @@ class PlantNode(Node):
             self.tick_gap.add(now - self._last_tick_wall)
         self._last_tick_wall = now
         period = self.plant.period_s
-        target = self._rt_origin_k + int((now - self._rt_origin_wall) / period)
-        steps = target - self.plant.k
+        steps, drop = self._pacer.tick(now, self.plant.k)
         if steps <= 0:
             return
-        if steps * period > MAX_LAG_S:
-            drop = steps - 1  # give the lag up: these periods are not simulated
+        if drop:
             self.overruns += drop
-            self._rt_origin_k -= drop
             if rt:
                 self.t0_wall_ns += drop * self.period_ns  # stamps stay on the wall clock
             self.get_logger().warning(f"{drop * period:.3f} s behind the wall clock: {drop} periods given up "
                                       f"(overruns {self.overruns})")
-            steps = 1
             if rt:
                 self._publish_diagnostics()  # the new stamp origin
         currents = {}
@@ -572,8 +566,7 @@ class PlantNode(Node):
         for g in self._gate.values():
             g.prune(now)
         if rt:
-            due = self._rt_origin_wall + (self.plant.k - self._rt_origin_k) * period
-            self.lateness.add(time.monotonic() - due)
+            self.lateness.add(time.monotonic() - self._pacer.due(self.plant.k))
 
     def _centred(self, axes) -> None:
         """The valves of ``axes`` were centred: their next commands re-engage with the soft start."""
@@ -613,8 +606,7 @@ class PlantNode(Node):
         """Currents over the catch-up period that starts at the plant's k: per axis the latest
         command that had arrived when the period was due to end (0 A if that command was older
         than the watchdog timeout)."""
-        t_end = self._rt_origin_wall + (self.plant.k + 1 - self._rt_origin_k) * self.plant.period_s
-        t_end = min(t_end, now)
+        t_end = min(self._pacer.due(self.plant.k + 1), now)
         return {a: g.replayed(t_end) for a, g in self._gate.items()}
 
     def _play_reference(self) -> None:
@@ -704,7 +696,7 @@ class PlantNode(Node):
             msg = ("watchdog: valve centred" if st.tripped
                    else "bad commands seen" if level == "WARN" else "ok")
             statuses.append(cv.diagnostic_status(
-                f"plant_node/{a}", f"drillarm/{a}", level, msg,
+                plant_axis_status(a), f"drillarm/{a}", level, msg,
                 {"commands": st.commands, "rejected_nonfinite": st.rejected, "clamped": st.clamped,
                  "late_commands": st.late, "stale_commands": st.stale, "watchdog_trips": st.trips,
                  "watchdog_active": st.tripped,
