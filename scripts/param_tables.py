@@ -14,9 +14,24 @@ from drillarm_control.axis_reference import TrajectoryOptions
 from drillarm_control.configs import KINDS, section_names, tuning_sections
 from drillarm_control.motion import MotionSettings, default_motion
 from drillarm_msgs_py.schema import markdown_table
+from drillarm_plant.node_settings import PlantOverrides, PlantRunSettings, SensorSilenceFault
+from drillarm_plant.sensors import SensorParams
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 BEGIN, END = "<!-- param-tables:begin -->", "<!-- param-tables:end -->"
+PLANT_BEGIN, PLANT_END = "<!-- param-tables-plant:begin -->", "<!-- param-tables-plant:end -->"
+
+
+def plant_tables() -> str:
+    """plant_node's parameter groups (drillarm_plant.node_settings, drillarm_plant.sensors)."""
+    return "\n\n".join([
+        "`plant_node`, the run:\n\n" + markdown_table(PlantRunSettings),
+        "`plant_node`, sensors (the default column is the ideal sensor; a scenario gives its own "
+        "values, e.g. `bolt_pattern`):\n\n" + markdown_table(SensorParams, "sensors."),
+        "`plant_node`, plant (scale factors: the scenario's; physical values: drillarm_description's "
+        "nominal plant):\n\n" + markdown_table(PlantOverrides, "plant."),
+        "`plant_node`, fault injection (off by default):\n\n"
+        + markdown_table(SensorSilenceFault, "fault.sensor_silence.")])
 
 
 def tables() -> str:
@@ -39,12 +54,13 @@ def tables() -> str:
 
 
 def current_readme(text: str) -> str:
-    """``text`` with the generated tables between the markers."""
-    block = f"{BEGIN}\n{tables()}\n{END}"
-    new, n = re.subn(re.escape(BEGIN) + r".*?" + re.escape(END), lambda _: block, text, flags=re.S)
-    if n != 1:
-        raise SystemExit(f"README.md must hold the markers {BEGIN} ... {END} exactly once")
-    return new
+    """``text`` with the generated tables between each pair of markers."""
+    for begin, end, make in ((PLANT_BEGIN, PLANT_END, plant_tables), (BEGIN, END, tables)):
+        block = f"{begin}\n{make()}\n{end}"
+        text, n = re.subn(re.escape(begin) + r".*?" + re.escape(end), lambda _, b=block: b, text, flags=re.S)
+        if n != 1:
+            raise SystemExit(f"README.md must hold the markers {begin} ... {end} exactly once")
+    return text
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.write:
         README.write_text(current_readme(README.read_text()))
     else:
-        print(tables())
+        print(plant_tables() + "\n\n" + tables())
     return 0
 
 

@@ -248,10 +248,10 @@ def test_realtime_refuses_commands_stamped_older_than_the_watchdog_timeout(start
 @pytest.mark.parametrize("params, reason", [
     ({"scenario": "no_such_scenario"}, r"unknown scenario 'no_such_scenario'"),
     ({"clock_mode": "fast"}, r"clock_mode must be one of"),
-    ({"period_s": -0.001}, r"period_s.*out of range"),
+    ({"period_s": -0.001}, r"period_s must be in \[1e-05, 1\] s, got -0.001"),
     ({"plant.u_dz": 0.5}, r"u_dz must be < u_max"),
-    ({"sensors.dropout_probability": 2.0}, r"dropout_probability.*out of range"),
-    ({"watchdog_timeout_s": 0.0}, r"watchdog_timeout_s.*out of range"),
+    ({"sensors.dropout_probability": 2.0}, r"dropout_probability must be in \[0, 1\], got 2"),
+    ({"watchdog_timeout_s": 0.0}, r"watchdog_timeout_s must be in \[0.0001, 3600\] s, got 0"),
 ])
 def test_invalid_parameters_refused_at_start(start_node, params, reason):
     p = start_node("drillarm_plant", "plant_node", params)

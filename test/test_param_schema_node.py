@@ -1,4 +1,5 @@
-"""controller_node's tuning keys ``<axis>.<section>.<key>`` over the parameter services (issue 15):
+"""plant_node's parameters (its schema groups) and controller_node's tuning keys
+``<axis>.<section>.<key>`` over the parameter services (issue 15):
 declared from the section schemas (drillarm_control.configs.section_class), so each has a fixed type,
 a real description and a range; a wrong type or a value out of range is refused with the reason; and
 a ``ros2 param dump`` of a running node loads back (``ros2 param load``, ``--params-file``) with every
@@ -67,6 +68,42 @@ def test_every_tuning_key_is_described_with_type_and_range(start_node, graph, co
             assert d.additional_constraints.startswith("one of: "), name
         else:
             assert d.type == ParameterType.PARAMETER_BOOL, (name, d.type)
+
+
+def test_every_plant_parameter_is_described_with_type_and_range(start_node, graph):
+    """plant_node's parameters come from its schema groups (drillarm_plant.node_settings, SensorParams):
+    ``ros2 param describe`` shows each one's description, unit, fixed type, range and read-only flag."""
+    from drillarm_plant.node_settings import PlantOverrides, PlantRunSettings, SensorSilenceFault
+    from drillarm_plant.sensors import SensorParams
+
+    p = start_node("drillarm_plant", "plant_node", {"scenario": "step_slew", "wait_for_subscribers": 5})
+    assert p.wait_for_output(r"waiting for 5 subscriber", 120), p.output()
+    groups = {"": PlantRunSettings, "sensors.": SensorParams, "plant.": PlantOverrides,
+              "fault.sensor_silence.": SensorSilenceFault}
+    keys = {prefix + f.name: (cls, f.name) for prefix, cls in groups.items() for f in fields(cls)}
+    listed = graph.list_parameters("/plant_node")
+    assert set(keys) <= set(listed), sorted(set(keys) - set(listed))
+    desc = graph.describe_parameters("/plant_node", sorted(keys))
+    numeric = {ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE}
+    for name, d in desc.items():
+        cls, key = keys[name]
+        spec = schema.spec_of(next(f for f in fields(cls) if f.name == key))
+        assert spec.description in d.description and (not spec.unit or spec.unit in d.description), name
+        assert not d.dynamic_typing and d.read_only == spec.read_only, name
+        assert d.type == schema.descriptor(cls, key).type, (name, d.type)
+        if d.type in numeric:
+            rng = d.integer_range if d.type == ParameterType.PARAMETER_INTEGER else d.floating_point_range
+            assert len(rng) == 1 and (rng[0].from_value, rng[0].to_value) == spec.range, (name, rng)
+    # only the run-time settings can change, within their range; anything else is refused
+    assert {n for n, d in desc.items() if not d.read_only} == {
+        "lockstep_timeout_s", "watchdog_timeout_s", "exit_at_end"}
+    res = graph.set_parameters("/plant_node", {"use_sim_time": True})
+    assert not res[0].successful and "cannot change at run time" in res[0].reason, res[0].reason
+    res = graph.set_parameters("/plant_node", {"lockstep_timeout_s": 5000.0})
+    assert not res[0].successful and "lockstep_timeout_s must be in" in res[0].reason, res[0].reason
+    res = graph.set_parameters("/plant_node", {"watchdog_timeout_s": 1})  # an int for a double: taken
+    assert res[0].successful, res[0].reason
+    assert graph.get_parameters("/plant_node", ["watchdog_timeout_s"])["watchdog_timeout_s"] == 1.0
 
 
 def test_wrong_type_or_out_of_range_set_is_refused_with_the_reason(start_node, graph):

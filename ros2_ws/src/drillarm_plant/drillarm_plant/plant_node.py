@@ -50,38 +50,36 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import fields, replace
+from dataclasses import replace
 
-from drillarm_description.params import PlantParams
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
-from drillarm_msgs_py.diagnostics import CLOCK_MODES, PLANT_STATUS, PlantAnnouncement, plant_axis_status
+from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement, plant_axis_status
 from drillarm_msgs_py.node_support import (
     NodeSpec,
     ParameterError,
+    add_number_coercion,
+    declare_group,
     declare_realtime,
-    float_range,
-    integer_range,
+    group_update,
     run_nodes,
 )
 from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
 from rcl_interfaces.msg import (
-    ParameterDescriptor,
-    ParameterType,
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from .command_gate import CommandGate, Verdict
+from .node_settings import PlantOverrides, PlantRunSettings, SensorSilenceFault
 from .pacing import WallPacer
 from .plant import Plant
 from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
-from .sensors import DROPOUT_MODES, SensorParams
+from .sensors import SensorParams
 
 DIAG_EVERY_PERIODS = 100
 """Diagnostics period in lockstep and free run, control periods."""
@@ -101,16 +99,6 @@ REENGAGE_PERIODS = 100
 ACK_WAIT_S = 5.0
 """At the end with exit_at_end: total wall time to wait for subscribers' acknowledgements, s."""
 
-SCALE_KEYS = ("J_t_scale", "beta_e_scale", "friction_scale", "dead_zone_scale")
-PHYSICAL = {  # parameter -> (PlantParams section, field, unit)
-    "p_s": ("fluid", "p_s", "Pa, supply pressure"),
-    "beta_e": ("fluid", "beta_e", "Pa, nominal bulk modulus (before beta_e_scale)"),
-    "u_max": ("valve", "u_max", "A, valve current limit (commands are clamped to +-u_max)"),
-    "u_dz": ("valve", "u_dz", "A, nominal dead-zone half-width (before dead_zone_scale)"),
-    "F_0": ("pitch", "F_0", "N, static load on the cylinder opposing extension"),
-}
-RUNTIME = ("lockstep_timeout_s", "watchdog_timeout_s", "exit_at_end")
-
 
 class _AxisStats:
     __slots__ = ("commands", "rejected", "clamped", "late", "stale", "trips", "tripped", "silenced")
@@ -126,6 +114,7 @@ class PlantNode(Node):
     def __init__(self, **kw):
         super().__init__("plant_node", **kw)
         self._declare_and_build()
+        add_number_coercion(self)   # an int or '1e-07' for a double parameter (ros2 param set / load)
         self.done = False
         self.exit_code = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -167,107 +156,39 @@ class PlantNode(Node):
             f"sample topic and {self.wait_pubs} publisher(s) per command topic")
 
     # --- parameters -----------------------------------------------------------------------
-    def _param(self, name: str, default, description: str, *, read_only: bool = True, frange=None,
-               irange=None, choices: tuple[str, ...] | None = None):
-        d = ParameterDescriptor(name=name, description=description, read_only=read_only)
-        if frange is not None:
-            d.floating_point_range = float_range(*frange)
-        if irange is not None:
-            d.integer_range = integer_range(*irange)
-        if choices:
-            d.additional_constraints = "one of: " + ", ".join(choices)
-        try:
-            value = self.declare_parameter(name, default, d).value
-        except ParameterException as exc:  # out of range, wrong type
-            raise ParameterError(f"parameter {name}: {exc}") from None
-        if isinstance(default, float) and isinstance(value, float) and not math.isfinite(value):
-            raise ParameterError(f"parameter {name} must be finite, got {value!r}")
-        if choices and value not in choices:
-            raise ParameterError(f"parameter {name} must be one of {choices}, got {value!r}")
-        return value
-
     def _declare_and_build(self) -> None:
-        P = self._param
-        scen = P("scenario", "paper_slew", "scenario name (drillarm_plant/scenarios) or path to a YAML file")
+        run = declare_group(self, "", PlantRunSettings)
+        self.run = run
         try:
-            sc = load_scenario(scen)
+            sc = load_scenario(run.scenario)
         except ValueError as exc:
             raise ParameterError(f"parameter scenario: {exc}") from None
-        self.clock_mode = P("clock_mode", "lockstep", "lockstep (simulated time, /clock) or realtime (wall "
-                            "clock)", choices=CLOCK_MODES)
+        self.clock_mode = run.clock_mode
         self.realtime_settings = declare_realtime(self, self.clock_mode == "realtime")
-        period_s = P("period_s", 1e-3, "control period Ts, s", frange=(1e-5, 1.0))
-        dur = P("duration_s", 0.0, "run length, s (0 = the scenario's duration_s)", frange=(0.0, 1e7))
-        seed = P("seed", 0, "seed of the sensor noise and dropouts", irange=(0, 2 ** 31 - 1))
-        self.lockstep_timeout_s = P("lockstep_timeout_s", 1.0, "lockstep: wall time to wait for the "
-                                    "commands of a sample before the controller counts as lost, s",
-                                    read_only=False, frange=(1e-3, 3600.0))
-        self.watchdog_timeout_s = P("watchdog_timeout_s", 0.05, "realtime/free run: a command is valid for "
-                                    "this long after the stamp of the sample it answers; one older on "
-                                    "arrival is refused, and a valve whose newest command is older is "
-                                    "centred (watchdog), s",
-                                    read_only=False, frange=(1e-4, 3600.0))
-        self.wait_subs = P("wait_for_subscribers", 1, "lockstep/realtime start only when every sensor topic "
-                           "has this many matched subscriptions (launcher: 2 with the recorder)",
-                           irange=(0, 1000))
-        self.wait_pubs = P("wait_for_publishers", 1, "... and every valve_current topic this many publishers",
-                           irange=(0, 1000))
-        self.wait_truth = P("wait_for_truth_subscribers", 0, "... and every ground_truth topic this many "
-                            "subscriptions (launcher: 1, the recorder, whose sample subscriptions may "
-                            "match before its ground-truth ones)", irange=(0, 1000))
-        self.start_delay_s = P("start_delay_s", 0.5, "after the wait conditions hold, wait this much longer "
-                               "(wall) so the other endpoints of the same nodes (ground truth, /clock) match "
-                               "too, s", frange=(0.0, 3600.0))
-        self.exit_at_end = P("exit_at_end", False, "lockstep: exit (code 0) at the end of the scenario "
-                             "(false: stay, sim time paused, diagnostics 'ended' every second); a realtime "
-                             "plant always exits at the end", read_only=False)
-        self.play_reference = P("play_reference", True, "publish the scenario's reference moves on "
-                                "/drillarm/trajectory (the stand-in for an operator console, SPEC 4.6): "
-                                "to each "
-                                "new subscriber the rest of the scenario from the plant's time; "
-                                "false = the arm "
-                                "is commanded from elsewhere")
-        # fault injection (off by default): silence one axis's position sensor for a window
-        self.silence_axis = P("fault.sensor_silence.axis", "", "FAULT INJECTION: axis whose position "
-                              "sensor publishes nothing during the window ('' = off)", choices=("", *sc.axes))
-        self.silence_start_s = P("fault.sensor_silence.start_s", 0.0, "FAULT INJECTION: window start, "
-                                 "plant time t_k, s", frange=(0.0, 1e7))
-        self.silence_dur_s = P("fault.sensor_silence.duration_s", 0.0, "FAULT INJECTION: window length, s",
-                               frange=(0.0, 1e7))
+        period_s, dur, seed = run.period_s, run.duration_s, run.seed
+        self.lockstep_timeout_s = run.lockstep_timeout_s
+        self.watchdog_timeout_s = run.watchdog_timeout_s
+        self.wait_subs = run.wait_for_subscribers
+        self.wait_pubs = run.wait_for_publishers
+        self.wait_truth = run.wait_for_truth_subscribers
+        self.start_delay_s = run.start_delay_s
+        self.exit_at_end = run.exit_at_end
+        self.play_reference = run.play_reference
+        fault = declare_group(self, "fault.sensor_silence.", SensorSilenceFault)
+        if fault.axis and fault.axis not in sc.axes:
+            raise ParameterError(f"parameter fault.sensor_silence.axis must be one of {('', *sc.axes)} "
+                                 f"(the scenario's axes), got {fault.axis!r}")
+        self.silence_axis, self.silence_start_s = fault.axis, fault.start_s
+        self.silence_dur_s = fault.duration_s
         # sensors: defaults are the scenario's settings
-        sp0 = sc.sensor_params()
-        sens = {}
-        for f in fields(SensorParams):
-            v0 = getattr(sp0, f.name)
-            name = f"sensors.{f.name}"
-            doc = f"sensor setting {f.name} (drillarm_plant.sensors.SensorParams; default: the scenario's)"
-            if f.name == "dropout_mode":
-                sens[f.name] = P(name, str(v0), doc, choices=DROPOUT_MODES)
-            elif f.name == "encoder_bits":
-                sens[f.name] = P(name, int(v0), doc + ", bits per turn, 0 = ideal", irange=(0, 48))
-            elif f.name == "delay_periods":
-                sens[f.name] = P(name, int(v0), doc + ", periods", irange=(0, 100000))
-            elif f.name == "dropout_probability":
-                sens[f.name] = P(name, float(v0), doc + ", 0..1", frange=(0.0, 1.0))
-            else:
-                sens[f.name] = P(name, float(v0), doc + " (SI units, >= 0)", frange=(0.0, 1e12))
+        sensor_params = declare_group(self, "sensors.", SensorParams, defaults=sc.sensor_params())
         # plant: the scenario's off-nominal scale factors, and a few physical values
-        scales = {}
-        for k in SCALE_KEYS:
-            scales[k] = P(f"plant.{k}", float(sc.plant.get(k, 1.0)), f"plant scale factor {k} "
-                          "(PlantParams.scaled; default: the scenario's)", frange=(1e-3, 1e3))
-        nominal = PlantParams()
-        phys = {}
-        for k, (sec, fld, doc) in PHYSICAL.items():
-            phys[k] = P(f"plant.{k}", float(getattr(getattr(nominal, sec), fld)), doc, frange=(-1e12, 1e12)
-                        if k == "F_0" else (0.0, 1e12))
+        scenario_scales = {k: float(sc.plant.get(k, 1.0)) for k in PlantOverrides.SCALES}
+        over = declare_group(self, "plant.", PlantOverrides,
+                             defaults=replace(PlantOverrides(), **scenario_scales))
         try:
-            sensor_params = SensorParams(**sens).validate()
-            secs = {}
-            for k, (sec, fld, _) in PHYSICAL.items():
-                secs.setdefault(sec, {})[fld] = phys[k]
-            params = replace(nominal, **{s: replace(getattr(nominal, s), **kv) for s, kv in secs.items()})
-            params.validate()
+            params = over.params()
+            scales = {k: getattr(over, k) for k in PlantOverrides.SCALES}
             plant_scales = {k: v for k, v in scales.items() if k in sc.plant or v != 1.0}
             sc = replace(sc, plant=plant_scales)
             self.plant = Plant(params, sc, sensor_params=sensor_params, seed=seed, period_s=period_s)
@@ -291,18 +212,20 @@ class PlantNode(Node):
             self._silence = None
 
     def _on_set_parameters(self, params) -> SetParametersResult:
-        for prm in params:
-            if prm.name not in RUNTIME:
-                return SetParametersResult(successful=False,
-                                           reason=f"{prm.name} cannot change at run time (restart the node)")
-            if prm.name == "exit_at_end":
-                if prm.type_ != ParameterType.PARAMETER_BOOL:
-                    return SetParametersResult(successful=False, reason="exit_at_end must be a bool")
-            elif not (isinstance(prm.value, float) and math.isfinite(prm.value) and prm.value > 0):
-                why = f"{prm.name} must be a finite time > 0 s, got {prm.value!r}"
-                return SetParametersResult(successful=False, reason=why)
-        for prm in params:
-            setattr(self, prm.name, prm.value)
+        """Run-time sets of the PlantRunSettings fields that are not read-only (rclpy refuses the
+        read-only ones itself), validated by the schema; the old values stay on a refusal."""
+        try:
+            run, taken = group_update(PlantRunSettings, "", self.run, params)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        other = [p.name for p in params if p.name not in taken]
+        if other:  # e.g. use_sim_time: the plant's clocks are fixed by its clock_mode
+            return SetParametersResult(successful=False,
+                                       reason=f"{other[0]} cannot change at run time (restart the node)")
+        self.run = run
+        self.lockstep_timeout_s = run.lockstep_timeout_s
+        self.watchdog_timeout_s = run.watchdog_timeout_s
+        self.exit_at_end = run.exit_at_end
         for g in self._gate.values():
             g.timeout_s = self.watchdog_timeout_s
         return SetParametersResult(successful=True)

@@ -24,6 +24,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 import numpy as np
+from drillarm_msgs_py import schema
+from drillarm_msgs_py.schema import setting
 from drillarm_msgs_py.topics import AXES
 
 DROPOUT_MODES = ("hold", "invalid")
@@ -46,59 +48,52 @@ class Measurement:
 
 @dataclass(frozen=True)
 class SensorParams:
-    """Sensor non-idealities (SPEC 2.6). All zero = ideal sensors (the paper's setting)."""
+    """Sensor non-idealities (SPEC 2.6). All zero = ideal sensors (the paper's setting).
 
-    encoder_bits: int = 0
-    """Slew encoder resolution, bits per turn of the gear shaft (0 = ideal; field case 20)."""
-    displacement_resolution_m: float = 0.0
-    """Pitch displacement-sensor resolution, m (0 = ideal; field case 1e-6)."""
-    encoder_noise_rad: float = 0.0
-    """White-noise sigma on the slew angle, rad."""
-    displacement_noise_m: float = 0.0
-    """White-noise sigma on the pitch stroke, m."""
-    pressure_noise_pa: float = 0.0
-    """White-noise sigma on each chamber pressure, Pa."""
-    pressure_resolution_pa: float = 0.0
-    """Pressure quantisation step, Pa (0 = ideal)."""
-    pressure_full_scale_pa: float = 0.0
-    """Transducer range: readings clipped to [0, full scale], Pa (0 = unlimited; SPEC: 25e6)."""
-    delay_periods: int = 0
-    """Constant measurement delay, control periods."""
-    dropout_probability: float = 0.0
-    """Probability that a sample is lost, 0..1."""
-    dropout_mode: str = "hold"
-    """What a lost sample gives: "hold" (repeat last) or "invalid" (NaN, valid = False)."""
+    A parameter schema (drillarm_msgs_py.schema): plant_node declares each field as
+    ``sensors.<field>`` (default: the scenario's), and the README table derives from it."""
+
+    encoder_bits: int = setting(0, "slew encoder resolution per turn of the gear shaft (0 = ideal; field "
+                                "case 20)", unit="bits", range=(0, 48))
+    displacement_resolution_m: float = setting(0.0, "pitch displacement-sensor resolution (0 = ideal; field "
+                                               "case 1e-6)", unit="m", range=(0.0, 1e3))
+    encoder_noise_rad: float = setting(0.0, "white-noise sigma on the slew angle", unit="rad",
+                                       range=(0.0, 1e3))
+    displacement_noise_m: float = setting(0.0, "white-noise sigma on the pitch stroke", unit="m",
+                                          range=(0.0, 1e3))
+    pressure_noise_pa: float = setting(0.0, "white-noise sigma on each chamber pressure", unit="Pa",
+                                       range=(0.0, 1e12))
+    pressure_resolution_pa: float = setting(0.0, "pressure quantisation step (0 = ideal)", unit="Pa",
+                                            range=(0.0, 1e12))
+    pressure_full_scale_pa: float = setting(0.0, "transducer range: readings clipped to [0, full scale] "
+                                            "(0 = unlimited; SPEC: 25e6)", unit="Pa", range=(0.0, 1e12))
+    delay_periods: int = setting(0, "constant measurement delay", unit="periods", range=(0, 100000))
+    dropout_probability: float = setting(0.0, "probability that a sample is lost", range=(0.0, 1.0))
+    dropout_mode: str = setting("hold", "what a lost sample gives: hold (repeat the last) or invalid (NaN, "
+                                "valid = False)", choices=DROPOUT_MODES)
 
     def validate(self) -> SensorParams:
-        """Raise ValueError with the reason for a meaningless setting; return self."""
-        if not (isinstance(self.encoder_bits, int) and not isinstance(self.encoder_bits, bool)
-                and 0 <= self.encoder_bits <= 48):
-            raise ValueError(f"sensors.encoder_bits must be an integer 0..48, got {self.encoder_bits!r}")
-        if not (isinstance(self.delay_periods, int) and not isinstance(self.delay_periods, bool)
-                and 0 <= self.delay_periods <= 100000):
-            raise ValueError(f"sensors.delay_periods must be an integer >= 0, got {self.delay_periods!r}")
-        for name in ("displacement_resolution_m", "encoder_noise_rad", "displacement_noise_m",
-                     "pressure_noise_pa", "pressure_resolution_pa", "pressure_full_scale_pa"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"sensors.{name} must be a finite number >= 0, got {v!r}")
-        p = self.dropout_probability
-        if isinstance(p, bool) or not isinstance(p, int | float) or not (0.0 <= p <= 1.0):
-            raise ValueError(f"sensors.dropout_probability must be in [0, 1], got {p!r}")
-        if self.dropout_mode not in DROPOUT_MODES:
-            raise ValueError(f"sensors.dropout_mode must be one of {DROPOUT_MODES}, "
-                             f"got {self.dropout_mode!r}")
+        """Raise ValueError with the reason for a meaningless setting (schema: type, range, choices);
+        return self."""
+        try:
+            schema.validate(self)
+        except ValueError as exc:
+            raise ValueError(f"sensors.{exc}") from None
         return self
 
     @classmethod
     def from_overrides(cls, overrides: Mapping[str, object] | None) -> SensorParams:
-        """Ideal sensors with ``overrides`` applied; unknown keys raise ValueError."""
+        """Ideal sensors with ``overrides`` applied, each coerced to its declared type (a YAML ``1e-6``
+        string is a number); unknown keys raise ValueError."""
         overrides = dict(overrides or {})
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(overrides) - known)
         if unknown:
             raise ValueError(f"unknown sensor setting(s) {unknown}; known: {sorted(known)}")
-        return cls(**overrides).validate()
+        try:
+            return schema.build(cls, overrides)
+        except ValueError as exc:
+            raise ValueError(f"sensors.{exc}") from None
 
     @property
     def ideal(self) -> bool:
