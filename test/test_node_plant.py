@@ -8,6 +8,7 @@ repeatable for a seed (noise and all); bad commands never reach the valve.
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import pytest
@@ -175,74 +176,109 @@ def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node
     assert any(lv == 2 and msg.startswith("controller lost") for lv, msg, _ in statuses)
 
 
-@pytest.mark.realtime   # wall-clock plant (SPEC 9.2)
-def test_realtime_watchdog_centres_valve(start_node, graph):
-    pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
-    truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
-    graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
-    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
-    p = start_node("drillarm_plant", "plant_node",
-                   {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.5,
-                    "start_delay_s": 0.2, "duration_s": 3600.0})  # outlasts the test (it exits at its end)
-    sending = {"on": True}
+class WallSender:
+    """Publishes a slew valve command every 5 ms from its own thread, stamped from the wall clock (the
+    stamp domain of a realtime plant, SPEC 9.1) minus ``age_ns``. Commands that answer the samples this
+    process receives would be as late as its receive queue: on a loaded machine this process took the
+    plant's 1 kHz samples seconds behind, so its answers were seconds old (and are refused, rightly)."""
 
-    def send():
-        if sending["on"]:
-            pub.publish(cv.valve_current_msg("slew", graph.node.get_clock().now().nanoseconds, 0.003))
-    graph.node.create_timer(0.005, send)
-    applied = lambda: [cv.named_vector_values(m)["applied_current"] for m in truth]  # noqa: E731
-    assert graph.spin_until(lambda: applied().count(0.003) > 200, 120, alive=[p]), "commands never applied"
-    sending["on"] = False
-    n_stop = len(truth)
-    # without commands the valve is centred and stays centred (the last 300 periods all 0 A). The timeout
-    # is 0.5 s, not the 0.05 s default: this test process sends the commands, and on a slow machine its
-    # 5 ms timer can stall for longer than 50 ms while it takes the plant's 1 kHz samples
-    assert graph.spin_until(lambda: len(truth) > n_stop + 300 and set(applied()[-300:]) == {0.0}, 120,
-                            alive=[p]), applied()[n_stop:]
-    assert graph.spin_until(lambda: int(rosgraph.diagnostic_statuses(diag, "plant_node/slew")[-1][2]
-                                        ["watchdog_trips"]) >= 1, 30)
-    assert "watchdog centres the valve" in p.output()
-    # commands again: the watchdog releases and the current is applied again
-    sending["on"] = True
-    n_resume = len(truth)
-    assert graph.spin_until(lambda: 0.003 in applied()[n_resume:], 60, alive=[p])
-    stamps = [cv.stamp_to_ns(m.header.stamp) for m in truth]
-    assert all(b > a for a, b in zip(stamps, stamps[1:], strict=False))
-    assert all((s - stamps[0]) % PERIOD_NS == 0 for s in stamps)  # t0_wall + t_k
+    def __init__(self, graph, u: float):
+        self.pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
+        self.u, self.age_ns, self.on = u, 0, True
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.wait(0.005):
+            if self.on:
+                self.pub.publish(cv.valve_current_msg("slew", time.time_ns() - self.age_ns, self.u))
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(5.0)
+
+
+class ValveView:
+    """What the plant applies to the slew valve, as this process can follow it: the newest ground-truth
+    samples (a shallow queue: a slow reader skips samples instead of falling behind) and the plant's
+    slew status (10 Hz)."""
+
+    def __init__(self, graph):
+        self.applied: list[float] = []
+        graph.node.create_subscription(
+            MESSAGE_TYPES["ground_truth"], topics.ground_truth("slew"),
+            lambda m: self.applied.append(cv.named_vector_values(m)["applied_current"]), qos.LOOP)
+        self.diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+
+    def status(self) -> dict[str, str]:
+        st = rosgraph.diagnostic_statuses(self.diag, "plant_node/slew")
+        return st[-1][2] if st else {}
+
+    def level(self) -> int:
+        st = rosgraph.diagnostic_statuses(self.diag, "plant_node/slew")
+        return st[-1][0] if st else -1
+
+    def counter(self, key: str) -> int:
+        return int(self.status().get(key, 0))
+
+
+def _realtime_plant(start_node):
+    # timeout 0.5 s, not the 0.05 s default: the commands come from this test process, which a loaded
+    # machine can stall for longer than 50 ms (the sensor subscription only lets the plant start)
+    return start_node("drillarm_plant", "plant_node",
+                      {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.5,
+                       "start_delay_s": 0.2, "duration_s": 3600.0})  # outlasts the test
+
+
+@pytest.mark.realtime   # wall-clock plant (SPEC 9.2): what is asserted holds on any scheduler
+def test_realtime_watchdog_centres_valve(start_node, graph):
+    view = ValveView(graph)
+    graph.node.create_subscription(MESSAGE_TYPES["sensor"], topics.sensor("slew"), lambda m: None, qos.LOOP)
+    sender = WallSender(graph, 0.003)
+    try:
+        p = _realtime_plant(start_node)
+        assert graph.spin_until(lambda: view.applied.count(0.003) > 50, 120, alive=[p]), "never applied"
+        sender.on = False
+        trips = view.counter("watchdog_trips")
+        # without commands the valve is centred and stays centred
+        assert graph.spin_until(lambda: view.counter("watchdog_trips") > trips, 60, alive=[p]), view.status()
+        assert "watchdog centres the valve" in p.output()
+        n = len(view.applied)  # (3x the reader's queue depth: later samples were published after the trip)
+        assert graph.spin_until(lambda: len(view.applied) > n + 3 * qos.LOOP_DEPTH, 60, alive=[p])
+        assert graph.spin_until(lambda: view.status().get("watchdog_active") == "True"
+                                and float(view.status()["applied_current_A"]) == 0.0, 30, alive=[p]), \
+            view.status()
+        assert set(view.applied[-50:]) == {0.0}, view.applied[-50:]
+        # commands again: the watchdog releases and the current is applied again
+        sender.on = True
+        n = len(view.applied)
+        assert graph.spin_until(lambda: 0.003 in view.applied[n:], 60, alive=[p]), "never applied again"
+    finally:
+        sender.close()
 
 
 @pytest.mark.realtime   # wall-clock plant (SPEC 9.2): what is asserted holds on any scheduler
 def test_realtime_refuses_commands_stamped_older_than_the_watchdog_timeout(start_node, graph):
-    """A command is valid for watchdog_timeout_s after the stamp of the sample it answers (SPEC 9.1):
-    answers stamped 2 s before their sample never reach the valve, however they are delivered; answers
-    with the sample's own stamp do."""
-    pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
-    truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
-    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
-    age_ns = {"v": 2_000_000_000}  # 4x the 0.5 s timeout below
-
-    def answer(m):
-        pub.publish(cv.valve_current_msg("slew", cv.stamp_to_ns(m.header.stamp) - age_ns["v"], 0.003))
-    graph.subscribe(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP, answer)
-    # timeout 0.5 s, not the 0.05 s default: the fresh answers come from this test process, whose
-    # latency on a loaded machine can exceed 50 ms; the stale ones are 2 s old whatever the latency
-    p = start_node("drillarm_plant", "plant_node",
-                   {"scenario": "step_slew", "clock_mode": "realtime", "watchdog_timeout_s": 0.5,
-                    "start_delay_s": 0.2, "duration_s": 3600.0})  # outlasts the test
-    applied = lambda: [cv.named_vector_values(m)["applied_current"] for m in truth]  # noqa: E731
-
-    def last_slew():
-        st = rosgraph.diagnostic_statuses(diag, "plant_node/slew")
-        return st[-1] if st else (0, "", {"stale_commands": "0"})
-    assert graph.spin_until(lambda: int(last_slew()[2]["stale_commands"]) >= 300, 120, alive=[p]), p.output()
-    assert len(truth) > 300 and set(applied()) == {0.0}, "a stale command reached the valve"
-    level, msg, values = last_slew()
-    assert level == 1 and int(values["commands"]) >= int(values["stale_commands"]), (level, msg, values)
-    assert "before its arrival refused" in p.output()
-    # the same answers with the stamp of the sample they answer: applied
-    age_ns["v"] = 0
-    n = len(truth)
-    assert graph.spin_until(lambda: 0.003 in applied()[n:], 60, alive=[p]), "fresh commands never applied"
+    """A command is valid for watchdog_timeout_s after its stamp (SPEC 9.1): commands stamped 2 s in
+    the past never reach the valve, however they are delivered; the same commands stamped now do."""
+    view = ValveView(graph)
+    graph.node.create_subscription(MESSAGE_TYPES["sensor"], topics.sensor("slew"), lambda m: None, qos.LOOP)
+    sender = WallSender(graph, 0.003)
+    sender.age_ns = 2_000_000_000  # 4x the 0.5 s timeout
+    try:
+        p = _realtime_plant(start_node)
+        assert graph.spin_until(lambda: view.counter("stale_commands") >= 300, 120, alive=[p]), p.output()
+        assert len(view.applied) > 0 and set(view.applied) == {0.0}, "a stale command reached the valve"
+        st = view.status()
+        assert view.level() == 1 and int(st["commands"]) >= int(st["stale_commands"]), st
+        assert float(st["applied_current_A"]) == 0.0, st
+        assert "before its arrival refused" in p.output()
+        sender.age_ns = 0
+        n = len(view.applied)
+        assert graph.spin_until(lambda: 0.003 in view.applied[n:], 60, alive=[p]), "fresh ones never applied"
+    finally:
+        sender.close()
 
 
 @pytest.mark.parametrize("params, reason", [

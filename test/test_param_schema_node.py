@@ -100,7 +100,7 @@ def test_every_plant_parameter_is_described_with_type_and_range(start_node, grap
     res = graph.set_parameters("/plant_node", {"use_sim_time": True})
     assert not res[0].successful and "cannot change at run time" in res[0].reason, res[0].reason
     res = graph.set_parameters("/plant_node", {"lockstep_timeout_s": 5000.0})
-    assert not res[0].successful and "lockstep_timeout_s must be in" in res[0].reason, res[0].reason
+    assert not res[0].successful and "lockstep_timeout_s out of range" in res[0].reason, res[0].reason
     res = graph.set_parameters("/plant_node", {"watchdog_timeout_s": 1})  # an int for a double: taken
     assert res[0].successful, res[0].reason
     assert graph.get_parameters("/plant_node", ["watchdog_timeout_s"])["watchdog_timeout_s"] == 1.0
