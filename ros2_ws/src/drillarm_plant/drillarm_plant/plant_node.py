@@ -23,7 +23,7 @@ Clock protocols (docs/SPEC.md; the what, not the why, is summarised here):
   (:mod:`drillarm_plant.command_gate`, SPEC 9.1); it exits at the end of the scenario;
 - both announce ``clock_mode``, ``period_s`` and ``stamp_origin_ns`` on /diagnostics before the
   first sample (SPEC 8, mode agreement); after a centring the valve re-engages at most
-  ``REENGAGE_DU_A`` per period (soft start, SPEC 8.2).
+  ``REENGAGE_DU_A`` per period (soft start, :mod:`drillarm_plant.soft_start`, SPEC 8.2).
 
 Fault injection (off by default, for the fault tests; a WARN line at start when on):
 ``fault.sensor_silence.axis`` (``''`` = off), ``fault.sensor_silence.start_s`` and
@@ -80,6 +80,7 @@ from .plant import Plant
 from .scenario_player import resend_messages, trajectory_messages
 from .scenarios import load_scenario
 from .sensors import SensorParams
+from .soft_start import SoftStart
 
 DIAG_EVERY_PERIODS = 100
 """Diagnostics period in lockstep and free run, control periods."""
@@ -91,11 +92,6 @@ SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
 MAX_LAG_S = 0.25
 """Real time / free run: a tick later than this (wall, s) gives the lag up instead of catching up."""
-REENGAGE_DU_A = 0.005
-"""After a controller loss or a watchdog trip the valve current rises by at most this much per
-period, A (the controller's du_max, SPEC 4.2), for REENGAGE_PERIODS after the first new command."""
-REENGAGE_PERIODS = 100
-"""Length of the re-engagement soft start, periods (the controller's first answers come late)."""
 ACK_WAIT_S = 5.0
 """At the end with exit_at_end: total wall time to wait for subscribers' acknowledgements, s."""
 
@@ -128,10 +124,7 @@ class PlantNode(Node):
         self._gate = {a: CommandGate(self.u_max, self.watchdog_timeout_s, MAX_LAG_S) for a in self.axes}
         self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
         self._pacer = WallPacer(p.period_s, MAX_LAG_S)   # real time / free run deadlines (SPEC 9.1)
-        self._ramping: set[str] = set()   # axes re-engaging after a centring (REENGAGE_DU_A per period)
-        self._fresh: set[str] = set()     # axes with a valid command since their last centring
-        self._ramp_end: dict[str, int] = {}   # axis -> period index where its soft start ends
-        self.ramped = dict.fromkeys(self.axes, 0)
+        self._soft = {a: SoftStart() for a in self.axes}   # re-engagement after a centring (SPEC 8.2)
         self.mode = "waiting"
         self.t_pub = -1                  # stamp (sim ns) of the last published sample
         self._sample_wall = 0.0          # monotonic time the last sample went out
@@ -318,7 +311,7 @@ class PlantNode(Node):
 
     def _step(self, currents: dict[str, float]) -> bool:
         """One period; True when the run has reached its end."""
-        if self._ramping:
+        if any(s.active for s in self._soft.values()):
             currents = self._ramped(currents)
         self.plant.step(currents)
         k = self.plant.k
@@ -353,7 +346,7 @@ class PlantNode(Node):
         if verdict.applied:
             if verdict is Verdict.CLAMPED:
                 st.clamped += 1
-            self._fresh.add(axis)
+            self._soft[axis].command()
         elif verdict is Verdict.NONFINITE:
             st.rejected += 1
             if st.rejected == 1 or st.rejected % 1000 == 0:
@@ -494,36 +487,13 @@ class PlantNode(Node):
     def _centred(self, axes) -> None:
         """The valves of ``axes`` were centred: their next commands re-engage with the soft start."""
         for a in axes:
-            self._ramping.add(a)
-            self._fresh.discard(a)
-            self._ramp_end.pop(a, None)
+            self._soft[a].centred()
 
     def _ramped(self, currents: dict[str, float]) -> dict[str, float]:
-        """Soft start after a centring: the applied current may rise (or change sign) by at most
-        REENGAGE_DU_A per period, for REENGAGE_PERIODS after the first new command and until it has
-        caught up with the command; moving towards 0 A is never limited. A restarted or returning
-        controller cannot jump the valve, even when its first answers come late and the plant applies
-        only the latest."""
-        out = dict(currents)
+        """``currents`` through each axis's soft start (drillarm_plant.soft_start, SPEC 8.2)."""
         k = self.plant.k
-        for a in list(self._ramping):
-            prev = float(self.plant.applied_current[a])
-            if a in self._fresh:
-                end = self._ramp_end.setdefault(a, k + REENGAGE_PERIODS)
-                # ends once the valve has caught up with the command (a ramp cut short would let the next
-                # command jump the valve, e.g. when lockstep resumes in the middle of it)
-                if k >= end and abs(currents[a] - prev) <= REENGAGE_DU_A:
-                    self._ramping.discard(a)
-                    del self._ramp_end[a]
-                    continue
-            c = currents[a]
-            if c == 0.0 or (c * prev >= 0.0 and abs(c) <= abs(prev)):
-                continue  # de-energising: at once
-            u = min(max(c, prev - REENGAGE_DU_A), prev + REENGAGE_DU_A)
-            if u != c:
-                self.ramped[a] += 1
-            out[a] = u
-        return out
+        applied = self.plant.applied_current
+        return {a: self._soft[a].limit(k, c, float(applied[a])) for a, c in currents.items()}
 
     def _replayed(self, now: float) -> dict[str, float]:
         """Currents over the catch-up period that starts at the plant's k: per axis the latest
@@ -624,7 +594,7 @@ class PlantNode(Node):
                  "late_commands": st.late, "stale_commands": st.stale, "watchdog_trips": st.trips,
                  "watchdog_active": st.tripped,
                  "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced,
-                 "reengage_ramped_periods": self.ramped[a]}))
+                 "reengage_ramped_periods": self._soft[a].ramped}))
             if level != "OK":
                 worst = "WARN"
         if self.mode == "free_run":
