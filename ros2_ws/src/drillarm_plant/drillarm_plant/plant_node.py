@@ -355,9 +355,11 @@ class PlantNode(Node):
         elif verdict is Verdict.STALE:
             st.stale += 1
             if st.stale == 1 or st.stale % 1000 == 0:
+                age = ("before the run started" if due == -math.inf
+                       else f"stamped {(now - due) * 1e3:.1f} ms before its arrival")
                 self.get_logger().warning(
-                    f"{axis}: command {u!r} A stamped {(now - due) * 1e3:.1f} ms before its arrival refused "
-                    f"(valid {self.watchdog_timeout_s} s after its stamp; {st.stale} so far)")
+                    f"{axis}: command {u!r} A {age} refused (valid {self.watchdog_timeout_s} s after its "
+                    f"stamp; {st.stale} so far)")
         else:
             st.late += 1  # not newer than the newest accepted command
         if self.mode in ("lockstep", "free_run") and ns == t_expect:
