@@ -343,18 +343,18 @@ def test_nan_measurement_never_reaches_the_valve(name):
         pos = float("nan") if k % 3 == 1 else 0.05
         i = c.step(pos, p1 if k != 7 else float("inf"), p2, ref)
         assert math.isfinite(i) and abs(i) <= 0.02
-    assert c.diagnostics["rejected_inputs"] >= 10
+    assert c.diagnostics.rejected_inputs >= 10
 
 
 def test_bad_reference_refused_before_state_changes():
     c = make_controller("slew", "pltv_mpc")
     c.reset(0.5, 3.5e6, 3.5e6)
-    z_before = list(c.diagnostics["z"])
+    z_before = list(c.diagnostics.z)
     with pytest.raises(ValueError, match="preview"):
         c.step(0.5, 3.5e6, 3.5e6, np.zeros(3))
     with pytest.raises(ValueError, match="non-finite"):
         c.step(0.5, 3.5e6, 3.5e6, np.full(c.preview + 1, np.nan))
-    assert c.diagnostics["z"] == z_before
+    assert list(c.diagnostics.z) == z_before
 
 
 # --- standstill supervision (SPEC 4.2a) --------------------------------------------------------
@@ -445,5 +445,5 @@ def test_force_hold_keeps_the_valve_law_inside_limits():
         i = c.step(0.06, p1 - dp, p2, ref)
         assert abs(i) <= 0.02 and abs(i - i_prev) <= 0.005 + 1e-12
         i_prev = i
-    assert c.diagnostics["holding"] and c.diagnostics["qp_status"] == "hold"
+    assert c.diagnostics.holding and c.diagnostics.qp_status == "hold"
     assert i > 0                                  # pumps oil into chamber 1 to restore the force

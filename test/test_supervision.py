@@ -12,6 +12,7 @@ import math
 
 import pytest
 from drillarm_control.axis_reference import AxisReference, ReferenceSet, TrajectoryOptions
+from drillarm_control.base import StepDiagnostics
 from drillarm_control.configs import load_config, make_controller
 from drillarm_control.model import build_model
 from drillarm_control.motion import axis_limits, default_motion
@@ -36,7 +37,7 @@ class _StubController:
 
     def __init__(self, u: float = 0.0, solve_time_s: float = 0.0):
         self.u = u
-        self.diagnostics = {"status": "ok", "solve_time_s": solve_time_s}
+        self.diagnostics = StepDiagnostics(solve_time_s=solve_time_s)
         self.resets: list[tuple[float, float, float]] = []
 
     def reset(self, y, p1, p2):
@@ -234,7 +235,8 @@ def test_the_diagnostics_values_have_the_keys_controller_node_publishes():
     assert (v["controller"], v["kind"], v["steps"], v["resets"]) == ("pltv_mpc", "eso_mpc", 10, 1)
     assert v["solve_time_mean_s"] == pytest.approx(sup.counters.solve_time_sum_s / 10)
     assert v["last_command_A"] == sup.last_u and isinstance(v["last_command_A"], float)
-    assert v["solver_status"] == str(sup.last_diag.get("qp_status", sup.last_diag.get("status", "ok")))
+    d = sup.last_diag
+    assert v["solver_status"] == (d.qp_status or str(d.status)) and d.qp_status  # the MPC's QP status
     sup.counters.response.add(2e-4)
     v = sup.diagnostic_values("pltv_mpc", "eso_mpc", {}, True)
     assert list(v) == DIAG_KEYS + RESPONSE_KEYS and v["response_time_max_s"] == 2e-4

@@ -23,7 +23,7 @@ from drillarm_msgs_py import schema
 from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.schema import setting
 
-from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
+from .base import DivergenceMonitor, StepDiagnostics, check_reference, finite_measurement, safe_current
 from .deadzone import DeadZoneCompensator
 from .eso import IntegratorESO
 from .pid import GAIN_MAX
@@ -100,7 +100,7 @@ class ADRCController:
         self.valve_u_max = float(valve_u_max)
         self.eso = IntegratorESO(params.w, params.b0, ts)
         self.monitor = DivergenceMonitor(max_error)
-        self.diagnostics: dict = {}
+        self.diagnostics = StepDiagnostics()
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, position: float, p1: float, p2: float) -> None:
@@ -109,8 +109,9 @@ class ADRCController:
         self.u = 0.0
         self.rejected = 0
         self.monitor.reset()
-        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0,
-                            "z": self.eso.z.tolist(), "rejected_inputs": 0}
+        d = self.diagnostics
+        d.status, d.solve_time_s, d.rejected_inputs, d.reason = ControllerStatus.OK, 0.0, 0, ""
+        d.set_z(self.eso.z)
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
@@ -125,7 +126,8 @@ class ADRCController:
         if not finite_measurement(position, p1, p2):
             self.rejected += 1
             i = safe_current(self.dz.command(self.u), self.valve_u_max)
-            self.diagnostics.update(status=ControllerStatus.REJECTED_INPUT, rejected_inputs=self.rejected)
+            d = self.diagnostics
+            d.status, d.rejected_inputs = ControllerStatus.REJECTED_INPUT, self.rejected
             return i
         z = self.eso.z
         v = (p.k1 * (self.v1 - z[0]) + p.k2 * (self.v2 - z[1]) + p.k3 * (self.v3 - z[2]) - z[3]) / p.b0
@@ -138,10 +140,9 @@ class ADRCController:
         unstable = self.monitor.check(float(r[0]) - float(position), *self.eso.z)
         if unstable and not np.all(np.isfinite(self.eso.z)):
             self.eso.reset(float(position))
-        self.diagnostics = {
-            "status": ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK,
-            "reason": self.monitor.reason,
-            "solve_time_s": time.perf_counter() - t0, "fallbacks": 0, "z": self.eso.z.tolist(),
-            "rejected_inputs": self.rejected, "u_effective_A": self.u, "td": [self.v1, self.v2, self.v3],
-        }
+        d = self.diagnostics
+        d.status = ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK
+        d.reason, d.rejected_inputs, d.u_effective_A = self.monitor.reason, self.rejected, self.u
+        d.set_z(self.eso.z)
+        d.solve_time_s = time.perf_counter() - t0
         return i

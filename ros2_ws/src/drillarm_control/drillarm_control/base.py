@@ -7,19 +7,70 @@ measurement taken at t_k and the reference positions at t_k, t_k + Ts, ..., t_k 
 
 Every controller is a deterministic function of its inputs: no wall clock enters the
 math; the solve time is measured separately and lands in ``diagnostics`` only.
+
+A controller's ``diagnostics`` is one :class:`StepDiagnostics`, overwritten in place every step (a
+typed record, not a new dict per period): the supervisor, the simulator and controller_node read
+its fields by name, so a misspelt one is an AttributeError, not a silent default.
 """
 from __future__ import annotations
 
 import math
 from collections import deque
-from typing import Any, Protocol, runtime_checkable
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
+from drillarm_msgs_py.diagnostics import ControllerStatus
 
 from .kernels import reference_status as _reference_status
 
 AXES: tuple[str, ...] = ("slew", "pitch")
 """The two closed loops (SPEC 0)."""
+
+
+Z_SIZE = 4
+"""Length of the estimate in :attr:`StepDiagnostics.z` (ESO/ADRC extended state z1..z4, SPEC 4.1)."""
+
+
+@dataclass(slots=True)
+class StepDiagnostics:
+    """What a controller says about its last step (SPEC 4.2a, 8). One instance per controller,
+    overwritten in place by every step; fields a controller does not have keep their defaults."""
+
+    status: ControllerStatus = ControllerStatus.OK
+    solve_time_s: float = 0.0
+    """Wall time of the whole step, s (never enters the control law)."""
+    fallbacks: int = 0
+    """QP failures so far (MPC; the fallback command was applied)."""
+    rejected_inputs: int = 0
+    """Non-finite measurements dropped so far."""
+    z: np.ndarray = field(default_factory=lambda: np.full(Z_SIZE, np.nan))
+    """The estimate after the step (rad or m and its derivatives, disturbance); NaN: none (PID)."""
+    has_z: bool = False
+    holding: bool = False
+    """The standstill supervisor holds the axis (SPEC 4.2a): no QP this period."""
+    qp_status: str = ""
+    """The QP solver's status of this period ('' without a QP, 'hold' in a hold)."""
+    qp_solve_time_s: float = 0.0
+    """The QP solver's own solve time, s."""
+    qp_run_time_s: float = 0.0
+    """The QP backend's whole call, s."""
+    iterations: int = 0
+    u_effective_A: float = 0.0
+    """The current the valve gives after its dead zone (model units), A."""
+    stuck: bool = False
+    friction_ff: float = 0.0
+    hold_entries: int = 0
+    slips: int = 0
+    hold_force_target: float = 0.0
+    noise_sigma: float = 0.0
+    reason: str = ""
+    """Why the divergence monitor fired (PID, ADRC), '' otherwise."""
+
+    def set_z(self, z) -> None:
+        """Copy the estimate ``z`` (length Z_SIZE) into the record (no allocation)."""
+        self.z[:] = z
+        self.has_z = True
 
 
 @runtime_checkable
@@ -28,8 +79,8 @@ class Controller(Protocol):
 
     preview: int
     """How many future reference samples the controller wants (ref length >= preview + 1)."""
-    diagnostics: dict[str, Any]
-    """Last step: solve_time_s, status, fallbacks, z (ESO state list), rejected_inputs, ..."""
+    diagnostics: StepDiagnostics
+    """The last step's record (overwritten in place)."""
 
     def reset(self, position: float, p1: float, p2: float) -> None:
         """Start at rest at ``position`` (rad or m) with chamber pressures p1, p2 (Pa)."""

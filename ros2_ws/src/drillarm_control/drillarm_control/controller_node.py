@@ -761,7 +761,8 @@ class ControllerNode(Node):
             r.position[0] = float(ref[0])
             r.velocity[0] = vel
             self.pub_ref[a].publish(r)
-        z = ax.sup.last_diag.get("z") if ax.sup.fault is None else None
+        d = ax.sup.last_diag
+        z = d.z if d is not None and d.has_z and ax.sup.fault is None else None
         if z is not None and len(z) == 4:
             e = self.msg_est[a]
             e.header.stamp.sec, e.header.stamp.nanosec = sec, nsec

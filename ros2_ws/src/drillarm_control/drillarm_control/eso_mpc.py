@@ -35,7 +35,7 @@ import numpy as np
 from drillarm_msgs_py.diagnostics import ControllerStatus
 
 from . import kernels as K
-from .base import check_reference_status, finite_measurement
+from .base import StepDiagnostics, check_reference_status, finite_measurement
 from .deadzone import DeadZoneCompensator
 from .delay import DelayCompensatedESO, DelayParams, DriveHistory
 from .eso import ModelESO
@@ -76,7 +76,7 @@ class EsoMpcController:
         self._w_zero = np.zeros(self.preview)
         self._ref_eff = np.zeros(self.preview + 1)
         self._x0 = np.zeros(3)
-        self.diagnostics: dict = {}
+        self.diagnostics = StepDiagnostics()
         self.reset(0.5 * (model.y_min + model.y_max), model.p_s / 2, model.p_s / 2)
 
     def reset(self, position: float, p1: float, p2: float) -> None:
@@ -94,8 +94,10 @@ class EsoMpcController:
         self.dropouts_in_row = 0
         self.steps = 0
         self._was_holding = False
-        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0,
-                            "z": self.eso.z.tolist(), "rejected_inputs": 0, "holding": False}
+        d = self.diagnostics
+        d.status, d.solve_time_s, d.fallbacks, d.rejected_inputs = ControllerStatus.OK, 0.0, 0, 0
+        d.holding, d.qp_status = False, ""
+        d.set_z(self.eso.z)
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
@@ -188,16 +190,15 @@ class EsoMpcController:
             w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
             self._force_drives.push(b * u_eff + w_s)
         self.steps += 1
-        self.diagnostics = {
-            "status": status, "solve_time_s": time.perf_counter() - t0,
-            "osqp_solve_time_s": info["osqp_solve_time_s"], "qp_status": info["qp_status"],
-            "osqp_run_time_s": info["osqp_run_time_s"],
-            "fallbacks": self.mpc.fallbacks, "iterations": info["iterations"],
-            "z": z.tolist(), "rejected_inputs": self.dropouts, "holding": holding,
-            "u_effective_A": self.u, "stuck": stuck, "friction_ff": float(self._w[0]),
-            "hold_entries": sup.entries, "slips": sup.slips, "hold_force_target": sup.f_target,
-            "noise_sigma": sup.noise.sigma,
-        }
+        d = self.diagnostics
+        d.status, d.qp_status, d.iterations = status, info["qp_status"], info["iterations"]
+        d.qp_solve_time_s, d.qp_run_time_s = info["osqp_solve_time_s"], info["osqp_run_time_s"]
+        d.fallbacks, d.rejected_inputs, d.holding, d.stuck = self.mpc.fallbacks, self.dropouts, holding, stuck
+        d.u_effective_A, d.friction_ff = self.u, float(self._w[0])
+        d.hold_entries, d.slips, d.hold_force_target = sup.entries, sup.slips, sup.f_target
+        d.noise_sigma = sup.noise.sigma
+        d.set_z(z)
+        d.solve_time_s = time.perf_counter() - t0
         return i
 
     def _lost(self, position: float, z: np.ndarray, status: str, t0: float) -> float:
@@ -209,8 +210,10 @@ class EsoMpcController:
         self._force_drives.reset(0.0)
         self.mpc.reset()
         self._was_holding = False
-        self.diagnostics = {"status": (ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
-                                       else ControllerStatus.ESTIMATOR_RESET),
-                            "solve_time_s": time.perf_counter() - t0, "fallbacks": self.mpc.fallbacks,
-                            "z": self.eso.z.tolist(), "rejected_inputs": self.dropouts, "holding": False}
+        d = self.diagnostics
+        d.status = (ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
+                    else ControllerStatus.ESTIMATOR_RESET)
+        d.fallbacks, d.rejected_inputs, d.holding, d.qp_status = self.mpc.fallbacks, self.dropouts, False, ""
+        d.set_z(self.eso.z)
+        d.solve_time_s = time.perf_counter() - t0
         return 0.0

@@ -20,7 +20,7 @@ from drillarm_msgs_py import schema
 from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.schema import setting
 
-from .base import DivergenceMonitor, check_reference, finite_measurement, safe_current
+from .base import DivergenceMonitor, StepDiagnostics, check_reference, finite_measurement, safe_current
 from .deadzone import DeadZoneCompensator
 
 GAIN_MAX = 1e9
@@ -69,7 +69,7 @@ class PIDController:
         self.dz = deadzone
         self.valve_u_max = float(valve_u_max)
         self.monitor = DivergenceMonitor(max_error)
-        self.diagnostics: dict = {}
+        self.diagnostics = StepDiagnostics()
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, position: float, p1: float, p2: float) -> None:
@@ -79,8 +79,8 @@ class PIDController:
         self.u = 0.0
         self.rejected = 0
         self.monitor.reset()
-        self.diagnostics = {"status": ControllerStatus.OK, "solve_time_s": 0.0, "fallbacks": 0, "z": [],
-                            "rejected_inputs": 0}
+        d = self.diagnostics
+        d.status, d.solve_time_s, d.rejected_inputs, d.reason = ControllerStatus.OK, 0.0, 0, ""
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
@@ -88,7 +88,8 @@ class PIDController:
         if not finite_measurement(position, p1, p2):
             self.rejected += 1
             i = safe_current(self.dz.command(self.u), self.valve_u_max)
-            self.diagnostics.update(status=ControllerStatus.REJECTED_INPUT, rejected_inputs=self.rejected)
+            d = self.diagnostics
+            d.status, d.rejected_inputs = ControllerStatus.REJECTED_INPUT, self.rejected
             return i
         p = self.p
         e = float(r[0]) - float(position)
@@ -109,10 +110,8 @@ class PIDController:
         self.u = min(max(v, -lim), lim) * p.gain_unit
         unstable = self.monitor.check(e, self.integral, self.d_filt)
         i = safe_current(self.dz.command(self.u), self.valve_u_max)
-        self.diagnostics = {
-            "status": ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK,
-            "reason": self.monitor.reason,
-            "solve_time_s": time.perf_counter() - t0, "fallbacks": 0, "z": [],
-            "rejected_inputs": self.rejected, "u_effective_A": self.u,
-        }
+        d = self.diagnostics
+        d.status = ControllerStatus.UNSTABLE if unstable else ControllerStatus.OK
+        d.reason, d.rejected_inputs, d.u_effective_A = self.monitor.reason, self.rejected, self.u
+        d.solve_time_s = time.perf_counter() - t0
         return i

@@ -39,6 +39,10 @@ from drillarm_msgs_py.diagnostics import ControllerStatus
 from drillarm_msgs_py.timing import DelayStats
 
 from .axis_reference import AxisReference, ReferenceSet
+from .base import StepDiagnostics
+
+_NO_STEP = StepDiagnostics()
+"""What the diagnostics show before the controller's first step."""
 
 POSITION_MARGIN = 0.1
 """A measured position more than this fraction of the axis range outside the range is rejected."""
@@ -160,7 +164,7 @@ class AxisSupervisor:
         self.fault: InputFault | None = None
         """The current bad-input state (None: good)."""
         self.counters = AxisCounters()
-        self.last_diag: dict = {}
+        self.last_diag: StepDiagnostics | None = None   # the controller's record once it has stepped
         """The controller's diagnostics after its latest step."""
         self.last_u = 0.0
         """The latest command, A."""
@@ -251,7 +255,7 @@ class AxisSupervisor:
             u = self.ctrl.step(y, p1, p2, ref)
             d = self.ctrl.diagnostics
             self.last_diag = d
-            st = float(d.get("solve_time_s", 0.0))
+            st = d.solve_time_s
             c.solve_time_sum_s += st
             c.solve_time_max_s = max(c.solve_time_max_s, st)
             if self.lockstep and st > self.period_ns * 1e-9:
@@ -268,7 +272,7 @@ class AxisSupervisor:
         step or after a clip, a non-finite output, an off-grid sample or a controller status other than
         ok."""
         c = self.counters
-        status = self.last_diag.get("status", ControllerStatus.OK)
+        status = self.last_diag.status if self.last_diag is not None else ControllerStatus.OK
         if self.fault is not None:
             return "ERROR", self.fault.value + ": valve command 0 A"
         if c.steps == 0:
@@ -287,13 +291,13 @@ class AxisSupervisor:
         summary (real time).
         """
         c = self.counters
-        d = self.last_diag
-        status = d.get("status", ControllerStatus.OK)
+        d = self.last_diag if self.last_diag is not None else _NO_STEP
+        status = d.status
         return {"controller": controller, "kind": kind, "steps": c.steps,
-                "solve_time_s": float(d.get("solve_time_s", 0.0)),
+                "solve_time_s": float(d.solve_time_s),
                 "solve_time_mean_s": c.solve_time_sum_s / c.steps if c.steps else 0.0,
-                "solve_time_max_s": c.solve_time_max_s, "solver_status": str(d.get("qp_status", status)),
-                "controller_status": str(status), "fallbacks": int(d.get("fallbacks", 0)),
+                "solve_time_max_s": c.solve_time_max_s, "solver_status": d.qp_status or str(status),
+                "controller_status": str(status), "fallbacks": int(d.fallbacks),
                 "deadline_misses": c.deadline_misses, "rejected_inputs": c.rejected_inputs,
                 "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_range": c.rejected_out_of_range,
                 "stale_events": c.stale_events, "reference_clipped": c.reference_clipped,

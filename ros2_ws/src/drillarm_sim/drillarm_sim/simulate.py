@@ -173,13 +173,12 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
             ra["load"][k] = tr["external_load"]
             ra["p1"][k] = tr["p1"]
             ra["p2"][k] = tr["p2"]
-            ra["st"][k] = d.get("solve_time_s", 0.0)
-            ra["ost"][k] = d.get("osqp_solve_time_s", 0.0)
-            zl = d.get("z")
-            if zl:
-                zrec[a][k] = zl
-            hold[a][k] = bool(d.get("holding", False))
-            if d.get("status") == ControllerStatus.UNSTABLE:
+            ra["st"][k] = d.solve_time_s
+            ra["ost"][k] = d.qp_solve_time_s
+            if d.has_z:
+                zrec[a][k] = d.z
+            hold[a][k] = d.holding
+            if d.status == ControllerStatus.UNSTABLE:
                 unstable[a] = True
 
     def after(k):
