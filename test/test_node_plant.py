@@ -148,8 +148,12 @@ def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node
     def policy(a, k):
         return 0.005 if k < 100 else None if k < 400 else -0.003
     r = Responder(graph, ("slew",), policy)
+    # watchdog 2 s, not 0.05 s: in free run a command is valid for the watchdog time after the stamp of
+    # the sample it answers (SPEC 9.1), and this test process answers the free-run samples as late as
+    # its receive queue (45+ ms behind on a loaded machine): a real controller answers within a period
     p = start_node("drillarm_plant", "plant_node",
-                   plant_params(scenario="step_slew", duration_s=0.8, lockstep_timeout_s=0.5))
+                   plant_params(scenario="step_slew", duration_s=0.8, lockstep_timeout_s=0.5,
+                                watchdog_timeout_s=2.0))
     assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
     graph.spin_for(0.3)
     assert p.returncode == 0
