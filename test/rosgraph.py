@@ -143,7 +143,8 @@ class NodeProcess(graph.NodeProcess):
         super().__init__(node_name or name, package, name, dict(params or {}), list(params_files),
                          remap=node_name is not None, extra_args=list(extra_args), log_path=Path(log_path),
                          stop_timeout_s=15.0)
-        # a realtime node publishes asynchronously, as the launcher starts it (SPEC 9.1)
+        # a realtime node publishes asynchronously, as the launcher starts it (SPEC 9.1); the mode is
+        # read from ``params`` only (a node given clock_mode in a params file warns at start instead)
         extra = {**realtime.process_env(str(self.params.get("clock_mode", ""))), **(env or {})}
         self.start(env=ros_env(domain_id, extra))
 

@@ -20,7 +20,7 @@ U_MAX = 0.020
 
 
 def gate() -> CommandGate:
-    g = CommandGate(U_MAX, TIMEOUT, history_s=0.25)
+    g = CommandGate(U_MAX, TIMEOUT, history_s=0.25, future_s=TS)
     g.start(0.0)
     return g
 
@@ -76,10 +76,25 @@ def test_watchdog_counts_from_the_stamp_not_the_arrival():
     assert g.expired(0.100 + TIMEOUT + 1e-6)
 
 
-def test_a_future_stamp_counts_from_its_arrival():
+def test_a_stamp_slightly_ahead_counts_from_its_arrival():
     g = gate()
-    offer(g, 10_000, 0.010, 0.004)  # stamped 10 s ahead of its arrival
+    assert g.offer(10_500_000, 0.0105, 0.010, 0.004) is Verdict.APPLIED  # due 0.5 ms after arrival
     assert g.expired(0.010 + TIMEOUT + 1e-6)
+
+
+def test_a_stamp_from_the_future_is_refused_and_blocks_nothing():
+    g = gate()
+    assert offer(g, 10_000, 0.010, 0.004) is Verdict.FUTURE  # stamped 10 s ahead of its arrival
+    assert g.current == 0.0 and g.newest_stamp == -1
+    assert offer(g, 11, 0.0112, 0.003) is Verdict.APPLIED  # the real answers still go through
+
+
+def test_forget_before_refuses_earlier_answers():
+    g = gate()
+    offer(g, 5, 0.0055, 0.004)
+    g.forget_before(300 * NS)  # a lag was given up after sample 300
+    assert offer(g, 200, 0.2002, 0.006) is Verdict.OUT_OF_ORDER and g.current == 0.004
+    assert offer(g, 301, 0.3012, 0.006) is Verdict.APPLIED
 
 
 def test_watchdog_counts_from_the_start():

@@ -186,9 +186,9 @@ class WallSender:
     process receives would be as late as its receive queue: on a loaded machine this process took the
     plant's 1 kHz samples seconds behind, so its answers were seconds old (and are refused, rightly)."""
 
-    def __init__(self, graph, u: float):
+    def __init__(self, graph, u: float, age_ns: int = 0):
         self.pub = graph.publisher(topics.valve_current("slew"), MESSAGE_TYPES["valve_current"], qos.LOOP)
-        self.u, self.age_ns, self.on = u, 0, True
+        self.u, self.age_ns, self.on = u, age_ns, True
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
@@ -200,7 +200,8 @@ class WallSender:
 
     def close(self):
         self._stop.set()
-        self._thread.join(5.0)
+        self._thread.join(30.0)
+        assert not self._thread.is_alive(), "sender thread did not stop"
 
 
 class ValveView:
@@ -268,16 +269,15 @@ def test_realtime_refuses_commands_stamped_older_than_the_watchdog_timeout(start
     the past never reach the valve, however they are delivered; the same commands stamped now do."""
     view = ValveView(graph)
     graph.node.create_subscription(MESSAGE_TYPES["sensor"], topics.sensor("slew"), lambda m: None, qos.LOOP)
-    sender = WallSender(graph, 0.003)
-    sender.age_ns = 2_000_000_000  # 4x the 0.5 s timeout
+    sender = WallSender(graph, 0.003, age_ns=2_000_000_000)  # 4x the 0.5 s timeout
     try:
         p = _realtime_plant(start_node)
         assert graph.spin_until(lambda: view.counter("stale_commands") >= 300, 120, alive=[p]), p.output()
         assert len(view.applied) > 0 and set(view.applied) == {0.0}, "a stale command reached the valve"
         st = view.status()
-        assert view.level() == 1 and int(st["commands"]) >= int(st["stale_commands"]), st
+        assert view.level() == 1 and int(st["stale_commands"]) >= 300 and int(st["late_commands"]) == 0, st
         assert float(st["applied_current_A"]) == 0.0, st
-        assert "before its arrival refused" in p.output()
+        assert "refused (valid 0.5 s after its stamp" in p.output()
         sender.age_ns = 0
         n = len(view.applied)
         assert graph.spin_until(lambda: 0.003 in view.applied[n:], 60, alive=[p]), "fresh ones never applied"

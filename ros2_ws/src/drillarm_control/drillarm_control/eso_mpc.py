@@ -96,7 +96,7 @@ class EsoMpcController:
         self._was_holding = False
         d = self.diagnostics
         d.status, d.solve_time_s, d.fallbacks, d.rejected_inputs = ControllerStatus.OK, 0.0, 0, 0
-        d.holding, d.qp_status = False, ""
+        self._no_qp(d)
         d.set_z(self.eso.z)
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
@@ -201,6 +201,14 @@ class EsoMpcController:
         d.solve_time_s = time.perf_counter() - t0
         return i
 
+    @staticmethod
+    def _no_qp(d: StepDiagnostics) -> None:
+        """No QP this step (a reset, a lost measurement): the step fields as a dict without them read."""
+        d.holding = d.stuck = False
+        d.qp_status = ""
+        d.qp_solve_time_s = d.qp_run_time_s = d.u_effective_A = 0.0
+        d.iterations = 0
+
     def _lost(self, position: float, z: np.ndarray, status: str, t0: float) -> float:
         """No usable measurement for too long (or a broken estimate): close the valve."""
         self.u = 0.0
@@ -213,7 +221,8 @@ class EsoMpcController:
         d = self.diagnostics
         d.status = (ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
                     else ControllerStatus.ESTIMATOR_RESET)
-        d.fallbacks, d.rejected_inputs, d.holding, d.qp_status = self.mpc.fallbacks, self.dropouts, False, ""
+        d.fallbacks, d.rejected_inputs = self.mpc.fallbacks, self.dropouts
+        self._no_qp(d)
         d.set_z(self.eso.z)
         d.solve_time_s = time.perf_counter() - t0
         return 0.0

@@ -12,6 +12,9 @@ stamp), not after its arrival. Hence
   a field bus that stalls) cannot re-open a valve that the watchdog has centred;
 - a command stamped no later than the newest accepted one is refused
   (:attr:`Verdict.OUT_OF_ORDER`): a late duplicate never overrides a newer answer;
+- a command whose sample is due more than ``future_s`` after its arrival is refused
+  (:attr:`Verdict.FUTURE`): it answers no sample yet published, and accepting its stamp would make
+  every real answer out of order;
 - 0 A is accepted whatever its stamp (de-energising is always safe; the controller's "stale input:
   0 A" answers carry the stamp of the last sample it had), but it does not extend the validity;
 - the watchdog: once the newest accepted command is older than ``timeout_s`` the valve gets 0 A.
@@ -35,6 +38,7 @@ class Verdict(StrEnum):
     NONFINITE = "nonfinite"        # refused: NaN or infinite current
     STALE = "stale"                # refused: its stamp is older than the timeout
     OUT_OF_ORDER = "out_of_order"  # refused: not newer than the newest accepted command
+    FUTURE = "future"              # refused: stamped for a sample not yet due
 
     @property
     def applied(self) -> bool:
@@ -47,12 +51,14 @@ class CommandGate:
 
     ``u_max``: current limit, A; ``timeout_s``: validity of a command after its stamp, s (the
     plant's ``watchdog_timeout_s``); ``history_s``: how long applied commands are kept for
-    :meth:`replayed`, s.
+    :meth:`replayed`, s; ``future_s``: how far a stamp's due time may lie after the arrival (clock
+    mapping slack; one period), s.
     """
 
     u_max: float
     timeout_s: float
     history_s: float = 0.25
+    future_s: float = 1e-3
     current: float = 0.0               # the held command, A
     valid_from: float = -math.inf      # the newest accepted command is valid for timeout_s from here, s
     newest_stamp: int = -1             # stamp of the newest accepted non-zero command, ns
@@ -67,12 +73,14 @@ class CommandGate:
         """A command stamped ``stamp_ns`` (its sample was due at ``due_s``) arrives at ``arrival_s``;
         ``record``: keep it for :meth:`replayed` (a lockstep plant, which never catches up, does not).
 
-        A stamp from the future counts from its arrival: no stamp can stretch the watchdog."""
+        A stamp up to ``future_s`` ahead counts from its arrival: no stamp can stretch the watchdog."""
         if not math.isfinite(u):
             return Verdict.NONFINITE
         if u == 0.0:
             self._apply(0.0, arrival_s, record)
             return Verdict.APPLIED
+        if due_s - arrival_s > self.future_s:
+            return Verdict.FUTURE
         if stamp_ns <= self.newest_stamp:
             return Verdict.OUT_OF_ORDER
         if arrival_s - due_s > self.timeout_s:
@@ -94,6 +102,11 @@ class CommandGate:
     def expired(self, now: float) -> bool:
         """True when the watchdog centres the valve at ``now``: the newest command is too old."""
         return now - self.valid_from > self.timeout_s
+
+    def forget_before(self, stamp_ns: int) -> None:
+        """Refuse every command stamped ``stamp_ns`` or earlier from now on (as out of order): the
+        plant gave a lag up, so the due times of the samples before it are no longer known."""
+        self.newest_stamp = max(self.newest_stamp, stamp_ns)
 
     def reset(self) -> None:
         """The valve was centred from outside (controller lost): 0 A, nothing valid, no history."""

@@ -121,7 +121,8 @@ class PlantNode(Node):
         self.n_end = int(round(self.duration_s / p.period_s))
         self.stats = {a: _AxisStats() for a in self.axes}
         # per axis: the held valid current, the command age rule and the watchdog (SPEC 9.1)
-        self._gate = {a: CommandGate(self.u_max, self.watchdog_timeout_s, MAX_LAG_S) for a in self.axes}
+        self._gate = {a: CommandGate(self.u_max, self.watchdog_timeout_s, MAX_LAG_S, p.period_s)
+                      for a in self.axes}
         self._answered: dict[str, bool] = dict.fromkeys(self.axes, False)
         self._pacer = WallPacer(p.period_s, MAX_LAG_S)   # real time / free run deadlines (SPEC 9.1)
         self._soft = {a: SoftStart() for a in self.axes}   # re-engagement after a centring (SPEC 8.2)
@@ -331,7 +332,7 @@ class PlantNode(Node):
         # lockstep (and before the start) only an answer to the current sample counts
         lock = self.mode == "lockstep" or (self.mode == "waiting" and self.clock_mode == "lockstep")
         t_expect = self.t_pub if self.clock_mode == "lockstep" else self.t0_wall_ns + self.t_pub
-        if lock and ns != t_expect:
+        if (lock and ns != t_expect) or self.mode == "ended":
             st.late += 1  # not an answer to the current sample (old, duplicate or from the future)
             return
         gate = self._gate[axis]
@@ -360,8 +361,10 @@ class PlantNode(Node):
                 self.get_logger().warning(
                     f"{axis}: command {u!r} A {age} refused (valid {self.watchdog_timeout_s} s after its "
                     f"stamp; {st.stale} so far)")
+            return
         else:
-            st.late += 1  # not newer than the newest accepted command
+            st.late += 1  # not newer than the newest accepted command, or for a sample not yet due
+            return  # (an answer that is refused does not complete a sample set)
         if self.mode in ("lockstep", "free_run") and ns == t_expect:
             self._answered[axis] = True
             if all(self._answered.values()):
@@ -388,6 +391,8 @@ class PlantNode(Node):
     def _start(self) -> None:
         self.start_wall = time.monotonic()
         self._last_diag_wall = self.start_wall
+        # the stamp origin and the monotonic origin read together: a stamp maps to its due time
+        # through this pair (SPEC 9.1), so nothing may run between the two reads
         self.t0_wall_ns = self.get_clock().now().nanoseconds
         now = time.monotonic()
         for g in self._gate.values():
@@ -396,7 +401,7 @@ class PlantNode(Node):
             self.mode = "lockstep"
         else:
             self.mode = "realtime"
-            self._start_wall_timer()
+            self._start_wall_timer(now)
         # announces clock_mode, period_s and stamp_origin_ns before the first sample: a controller
         # sends no command before it knows them (controller_node, SPEC 8)
         self._publish_diagnostics()
@@ -406,8 +411,8 @@ class PlantNode(Node):
             return
         self._publish_sample()
 
-    def _start_wall_timer(self) -> None:
-        self._pacer.restart(time.monotonic(), self.plant.k)
+    def _start_wall_timer(self, now: float | None = None) -> None:
+        self._pacer.restart(time.monotonic() if now is None else now, self.plant.k)
         self._last_tick_wall = 0.0
         if self._rt_timer is None:
             self._rt_timer = self.create_timer(self.plant.period_s, self._wall_tick, clock=self._steady)
@@ -448,6 +453,9 @@ class PlantNode(Node):
             self.overruns += drop
             if rt:
                 self.t0_wall_ns += drop * self.period_ns  # stamps stay on the wall clock
+            else:  # free run: stamps are sim time, which does not jump; answers to earlier samples
+                for g in self._gate.values():  # would look drop periods fresher than they are
+                    g.forget_before(self.t_pub)
             self.get_logger().warning(f"{drop * period:.3f} s behind the wall clock: {drop} periods given up "
                                       f"(overruns {self.overruns})")
             if rt:
@@ -462,7 +470,7 @@ class PlantNode(Node):
                     st.trips += 1
                     self._centred((a,))
                     if rt:
-                        self.get_logger().warning(f"{a}: no command for {self.watchdog_timeout_s} s: "
+                        self.get_logger().warning(f"{a}: no valid command for {self.watchdog_timeout_s} s: "
                                                   "watchdog centres the valve (0 A)")
                 gate.current = 0.0
             elif st.tripped:
