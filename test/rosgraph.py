@@ -143,9 +143,11 @@ class NodeProcess(graph.NodeProcess):
         super().__init__(node_name or name, package, name, dict(params or {}), list(params_files),
                          remap=node_name is not None, extra_args=list(extra_args), log_path=Path(log_path),
                          stop_timeout_s=15.0)
-        # a realtime node publishes asynchronously, as the launcher starts it (SPEC 9.1); the mode is
-        # read from ``params`` only (a node given clock_mode in a params file warns at start instead)
-        extra = {**realtime.process_env(str(self.params.get("clock_mode", ""))), **(env or {})}
+        # a realtime node gets the realtime environment, as the launcher starts it (SPEC 9.1); the mode
+        # is read from ``params`` only (clock_mode; the recorder's mode): a node given clock_mode in a
+        # params file warns at start instead
+        mode = str(self.params.get("clock_mode", self.params.get("mode", "")))
+        extra = {**realtime.process_env(mode), **(env or {})}
         self.start(env=ros_env(domain_id, extra))
 
     def wait(self, timeout_s: float | None = 60.0) -> int | None:

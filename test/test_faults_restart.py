@@ -123,11 +123,14 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         i_kill = max(int(np.searchsorted(rc, t_restart)) - 1, 0)
         if rc[i_kill:].size < 2:  # the new controller's commands never reached the bag
             if not shortfall and mode == "realtime" and "announced clock_mode" not in new.output():
-                # a loaded machine started the new controller so late (17 s in one CI run) that it had not
-                # yet heard the plant's announcement when the run ended: it rightly sent nothing (SPEC 8,
-                # mode agreement), and the restart was not exercised; the valve's safety is asserted above
+                # a loaded machine started the new controller so late that it had not yet heard the
+                # plant's announcement when the run ended: it rightly sent nothing (SPEC 8, mode
+                # agreement), and the restart was not exercised; the valve's safety is asserted above.
+                # (17 and 25 s in two runs, before the peer-loss profile: README, Known limitations)
+                up = re.search(r"\[(\d+\.\d+)\] \[controller_node\]", new.output())
+                late = f"{float(up.group(1)) - t_restart * 1e-9:.1f} s" if up else "never"
                 pytest.skip(f"{a}: the new controller never agreed with the plant before the run ended "
-                            "(started too late on this machine): restart not judged")
+                            f"(its first log line came {late} after the kill): restart not judged")
             assert shortfall, f"{a}: no command recorded after the restart"
             continue
         gap = i_kill + int(np.argmax(np.diff(rc[i_kill:])))

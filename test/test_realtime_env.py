@@ -1,38 +1,52 @@
-"""Asynchronous publication for realtime node processes (SPEC 9.1, Publication).
+"""The environment of realtime node processes (SPEC 9.1, Publication and Peer loss).
 
-A realtime node process gets ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` from the launcher (and
-the test harness, which starts nodes as the launcher does) unless the environment chooses
-otherwise; a realtime node that publishes synchronously says so at start. Lockstep runs keep the
-default (their speed depends on it: README, Benchmarks).
+A realtime node process gets ``RMW_FASTRTPS_PUBLICATION_MODE=ASYNCHRONOUS`` and the peer-loss
+participant profile (``FASTRTPS_DEFAULT_PROFILES_FILE``, a 2 s lease) from the launcher (and the
+test harness, which starts nodes as the launcher does) unless the environment chooses otherwise; a
+realtime node started without them says so at start. Lockstep runs keep the defaults (their speed
+depends on it: README, Benchmarks).
 """
 from __future__ import annotations
 
+import signal
 import time
 
 import pytest
-from drillarm_msgs_py import realtime
+import rosgraph
+from drillarm_msgs_py import realtime, topics
 
 VAR = realtime.PUBLICATION_MODE_VAR
+PROFILE = realtime.PROFILES_VAR
+OWN = str(realtime.PEER_LOSS_PROFILE)
 
 
-def test_process_env_is_asynchronous_in_realtime_only():
-    assert realtime.process_env("realtime", {}) == {VAR: "ASYNCHRONOUS"}
+def test_process_env_in_realtime_only():
+    assert realtime.process_env("realtime", {}) == {VAR: "ASYNCHRONOUS", PROFILE: OWN}
     assert realtime.process_env("lockstep", {}) == {}
-    assert realtime.process_env("realtime", {VAR: "SYNCHRONOUS"}) == {}  # an explicit choice wins
+    # an explicit choice wins, variable by variable
+    assert realtime.process_env("realtime", {VAR: "SYNCHRONOUS"}) == {PROFILE: OWN}
+    assert realtime.process_env("realtime", {PROFILE: "/etc/my_profile.xml"}) == {VAR: "ASYNCHRONOUS"}
+
+
+def test_peer_loss_profile_is_shipped_with_a_lease_shorter_than_fast_dds_default():
+    lease = realtime.lease_duration_s()
+    assert realtime.PEER_LOSS_PROFILE.is_file()
+    assert 0.5 <= lease < 20.0  # Fast DDS's default is 20 s; under 0.5 s a busy peer would be dropped
 
 
 @pytest.mark.parametrize("environ, warns", [
-    ({}, True),
-    ({VAR: "SYNCHRONOUS"}, True),
-    ({VAR: "ASYNCHRONOUS"}, False),
-    ({VAR: "asynchronous"}, False),
-    ({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}, False),  # not rmw_fastrtps: its own transport
+    ({}, [VAR, PROFILE]),
+    ({VAR: "SYNCHRONOUS", PROFILE: OWN}, [VAR]),
+    ({VAR: "ASYNCHRONOUS"}, [PROFILE]),
+    ({VAR: "asynchronous", PROFILE: OWN}, []),
+    ({VAR: "ASYNCHRONOUS", PROFILE: "/etc/my_profile.xml"}, []),  # the user's own profile: trusted
+    ({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}, []),  # not rmw_fastrtps: its own transport
 ])
-def test_publication_warning(environ, warns):
-    w = realtime.publication_warning(environ)
-    assert (w is not None) == warns
-    if warns:
-        assert VAR in w and "ASYNCHRONOUS" in w
+def test_environment_warnings(environ, warns):
+    got = realtime.environment_warnings(environ)
+    assert [w.split(" is ", 1)[0] for w in got] == warns
+    for w in got:
+        assert "the launcher does" in w
 
 
 def _wait_for(p, text: str, timeout_s: float = 120.0) -> str:
@@ -51,7 +65,8 @@ def test_realtime_node_started_as_the_launcher_does_publishes_asynchronously(sta
     with open(f"/proc/{p.pid}/environ", "rb") as f:
         env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
     assert env.get(VAR.encode()) == b"ASYNCHRONOUS"
-    assert f"{VAR} is" not in out
+    assert env.get(PROFILE.encode()) == OWN.encode()
+    assert f"{VAR} is" not in out and f"{PROFILE} is" not in out
 
 
 @pytest.mark.graph
@@ -60,3 +75,25 @@ def test_realtime_node_publishing_synchronously_warns(start_node):
                    env={VAR: "SYNCHRONOUS"})
     out = _wait_for(p, "real-time settings")
     assert f"{VAR} is SYNCHRONOUS" in out
+
+
+@pytest.mark.graph
+def test_killed_realtime_node_leaves_the_graph_within_its_lease(start_node, ros_domain):
+    """A SIGKILLed participant says no goodbye: the others drop it when its announced lease runs out.
+    With the profile that is ``lease`` (2 s); with Fast DDS's default 20 s. Until then each reliable
+    writer keeps sending to its readers (the plant's SCHED_FIFO writer thread: README, Known
+    limitations). The bound, half the default lease, is met only if the profile took effect."""
+    lease = realtime.lease_duration_s()
+    bound = 10.0
+    assert lease * 2 < bound < 20.0
+    p = start_node("drillarm_control", "controller_node", {"clock_mode": "realtime", "axes": ["slew"]})
+    _wait_for(p, "real-time settings")
+    with rosgraph.Graph(ros_domain) as g:
+        topic = topics.sensor("slew")
+        assert g.wait_for_subscribers([topic], 1, timeout_s=60.0, alive=[p]), p.output()
+        p.proc.send_signal(signal.SIGKILL)
+        p.wait(30.0)
+        t_kill = time.monotonic()
+        gone = g.spin_until(lambda: g.node.count_subscribers(topic) == 0, timeout_s=bound)
+        after = time.monotonic() - t_kill
+    assert gone, f"the killed controller's reader still in the graph {after:.1f} s after the kill"

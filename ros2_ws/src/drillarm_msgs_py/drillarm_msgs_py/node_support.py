@@ -286,9 +286,8 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
             for w in rep.warnings:
                 log.warning(f"real-time setting refused: {w}")
             log.info(f"real-time settings: {rep.summary()}")
-            pub_warning = realtime.publication_warning()
-            if pub_warning:
-                log.warning(pub_warning)
+            for w in realtime.environment_warnings():
+                log.warning(w)
         ex = EventsExecutor()
         for node in nodes.values():
             ex.add_node(node)

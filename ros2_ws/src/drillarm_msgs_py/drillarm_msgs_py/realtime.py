@@ -22,13 +22,19 @@ import gc
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from xml.etree import ElementTree
 
 PUBLICATION_MODE_VAR = "RMW_FASTRTPS_PUBLICATION_MODE"
-REALTIME_PROCESS_ENV = {PUBLICATION_MODE_VAR: "ASYNCHRONOUS"}
-"""Environment of a realtime node process (SPEC 9.1, Publication): rmw_fastrtps publishes from a
-writer thread, so a reader process that stops taking messages cannot block the loop's ``publish``
-(README, Known limitations); the plant's command age rule keeps the delay this can add away from
-the valve. It must be set before the process creates its first node, hence in the environment."""
+PROFILES_VAR = "FASTRTPS_DEFAULT_PROFILES_FILE"
+PEER_LOSS_PROFILE = Path(__file__).with_name("fastdds_realtime.xml")
+"""Fast DDS participant profile of a realtime node process (SPEC 9.1, Peer loss): a 2 s lease, so a
+killed peer stops costing the survivors' SCHED_FIFO writer threads after 2 s instead of 20 s."""
+REALTIME_PROCESS_ENV = {PUBLICATION_MODE_VAR: "ASYNCHRONOUS", PROFILES_VAR: str(PEER_LOSS_PROFILE)}
+"""Environment of a realtime node process (SPEC 9.1, Publication and Peer loss): rmw_fastrtps
+publishes from a writer thread, so a reader process that stops taking messages cannot block the
+loop's ``publish`` (README, Known limitations); the plant's command age rule keeps the delay this can
+add away from the valve. The profile bounds how long a killed peer stays matched. Both must be set
+before the process creates its first node, hence in the environment."""
 MCL_CURRENT, MCL_FUTURE = 1, 2
 """mlockall(2) flags (Linux)."""
 PRIORITY_RANGE = (0, 98)
@@ -136,15 +142,29 @@ def process_env(clock_mode: str, environ: dict[str, str] | None = None) -> dict[
     return {k: v for k, v in REALTIME_PROCESS_ENV.items() if k not in env}
 
 
-def publication_warning(environ: dict[str, str] | None = None) -> str | None:
-    """A warning for a realtime process whose rmw_fastrtps publishes synchronously, else None."""
+def lease_duration_s(profile: Path = PEER_LOSS_PROFILE) -> float:
+    """The participant lease of a Fast DDS profile (``leaseDuration``), s."""
+    root = ElementTree.parse(profile).getroot()
+    lease = next(e for e in root.iter() if e.tag.rpartition("}")[2] == "leaseDuration")
+    part = {e.tag.rpartition("}")[2]: float(e.text or 0) for e in lease}
+    return part.get("sec", 0.0) + part.get("nanosec", 0.0) * 1e-9
+
+
+def environment_warnings(environ: dict[str, str] | None = None) -> list[str]:
+    """Warnings for a realtime process started without the environment of :func:`process_env`."""
     env = os.environ if environ is None else environ
     if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
-        return None
+        return []  # another rmw: its own transport and discovery settings
+    out = []
     mode = env.get(PUBLICATION_MODE_VAR, "")
-    if mode.upper() == "ASYNCHRONOUS":
-        return None
-    return (f"{PUBLICATION_MODE_VAR} is {mode or 'unset'}: with synchronous publication a reader process "
-            "that stops taking messages can block this node's publish() for up to 1 s (README, Known "
-            f"limitations); start realtime nodes with {PUBLICATION_MODE_VAR}=ASYNCHRONOUS (the launcher "
-            "does)")
+    if mode.upper() != "ASYNCHRONOUS":
+        out.append(f"{PUBLICATION_MODE_VAR} is {mode or 'unset'}: with synchronous publication a reader "
+                   "process that stops taking messages can block this node's publish() for up to 1 s "
+                   f"(README, Known limitations); start realtime nodes with {PUBLICATION_MODE_VAR}="
+                   "ASYNCHRONOUS (the launcher does)")
+    if not env.get(PROFILES_VAR):
+        out.append(f"{PROFILES_VAR} is unset: a peer that dies stays matched for Fast DDS's default 20 s "
+                   "lease, and this process's real-time writer thread keeps sending to it (README, Known "
+                   f"limitations); start realtime nodes with {PROFILES_VAR}={PEER_LOSS_PROFILE} (the "
+                   "launcher does)")
+    return out

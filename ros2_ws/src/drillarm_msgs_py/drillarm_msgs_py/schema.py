@@ -15,6 +15,7 @@ Pure Python; rcl_interfaces is imported only by :func:`descriptor`.
 """
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 from dataclasses import MISSING, Field, dataclass, field, fields, replace
@@ -58,7 +59,10 @@ def spec_of(f: Field) -> Spec:
     return f.metadata["spec"]
 
 
+@functools.cache
 def _types(cls) -> dict[str, type]:
+    # cached: get_type_hints evaluates every annotation string anew, and a node start-up coerces
+    # hundreds of values (seconds of CPU for a new controller next to a busy real-time plant)
     return get_type_hints(cls)
 
 
