@@ -198,12 +198,20 @@ def test_dumped_parameters_load_back_intact(start_node, graph, tmp_path):
     desc = graph.describe_parameters(NODE, sorted(dumped))
     msgs = [m for m in _load_messages(path) if not desc[m.name].read_only]
     assert any(m.value.type == ParameterType.PARAMETER_STRING and m.name == "slew.mpc.eps_abs" for m in msgs)
-    # one request, each parameter set on its own (as ros2 param load): every tuning key rebuilds the
-    # controllers (about 0.3 s each here), so the answer takes a while
+    # one request, each parameter set on its own (as ros2 param load); the values are the running
+    # ones, so no set rebuilds (and so re-initialises) the controllers
     results = graph.set_parameter_msgs(NODE, msgs, timeout_s=300.0)
     refused = {m.name: r.reason for m, r in zip(msgs, results, strict=True) if not r.successful}
     assert not refused, refused
     assert _typed(_all(graph)) == _typed(dumped)
+    assert "controllers rebuilt" not in p.output(), p.output()[-2000:]
+    # a changed value still rebuilds them
+    changed = [m for m in msgs if m.name == "slew.eso.w0"]
+    assert changed, sorted(m.name for m in msgs)
+    w0 = float(dumped["slew.eso.w0"])
+    assert all(r.successful for r in graph.set_parameters(NODE, {"slew.eso.w0": w0 * 1.1}))
+    assert p.wait_for_output("controllers rebuilt", 30), p.output()[-2000:]
+    assert graph.set_parameters(NODE, {"slew.eso.w0": w0})[0].successful
     assert p.running()
     p.stop()
     # (b) a new controller_node started from the dumped file has every value

@@ -174,6 +174,16 @@ class _Axis:
         self.waiting = False              # real time: answer the next sample on arrival (tick found none)
 
 
+def _same_config(a, b) -> bool:
+    """True when two controller configurations give the same controllers: the same kind and every
+    section equal field by field (names and descriptions aside; a field that cannot be compared
+    counts as different)."""
+    try:
+        return bool(a.kind == b.kind and a.axes == b.axes)
+    except (TypeError, ValueError):
+        return False
+
+
 class ControllerNode(Node):
     """See the module docstring."""
 
@@ -404,13 +414,18 @@ class ControllerNode(Node):
         if tuning or new_period_ns != self.period_ns:
             try:
                 cfg = self._build_config(flat)
-                self._install_controllers(cfg, self.axes, period_s=new_period_ns / 1e9)
+                # a set that leaves the configuration as it is (ros2 param load of a dump: every key
+                # on its own) keeps the running controllers: a rebuild re-initialises them
+                changed = new_period_ns != self.period_ns or not _same_config(cfg, self.config)
+                if changed:
+                    self._install_controllers(cfg, self.axes, period_s=new_period_ns / 1e9)
             except ParameterError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             self.config = cfg
             self._flat = flat
-            self.get_logger().info("parameters changed: controllers rebuilt, re-initialised from the next "
-                                   "measurement")
+            if changed:
+                self.get_logger().info("parameters changed: controllers rebuilt, re-initialised from the "
+                                       "next measurement")
         for a, m in motion.items():
             ax = self.ax[a]
             ax.motion = m
