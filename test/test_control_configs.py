@@ -12,6 +12,7 @@ from drillarm_control.configs import (
     list_configs,
     load_config,
     make_controller,
+    same_controllers,
 )
 
 PAPER_OPTIMUM = {"Np": 10, "Nc": 3, "Q": 2e12, "R": 8e4, "S": 1100.0}  # SPEC 4.2
@@ -153,3 +154,21 @@ def test_flat_parameters_of_an_inheriting_configuration():
         load_config("pltv_mpc_nofric").axes
     with pytest.raises(ValueError, match="contradicts its base"):
         config_from_parameters({"slew.pid.Kp": 1.0}, "pid", inherits="pltv_mpc")
+
+
+@pytest.mark.parametrize("name", ["pltv_mpc", "pltv_mpc_paper", "pid_tuned", "adrc"])
+def test_same_controllers_holds_for_an_unchanged_set_only(name):
+    """controller_node keeps its running controllers when a parameter set rebuilds an equal
+    configuration (a dump loaded back, a double given as the string '1e-07') and rebuilds them for
+    any changed value."""
+    cfg = load_config(name)
+    flat = _flat(cfg)
+    back = config_from_parameters(flat, cfg.kind, name="ros")
+    assert same_controllers(back, cfg)  # another name, the same controllers
+    key = next(k for k, v in flat.items() if isinstance(v, float) and not isinstance(v, bool) and v != 0)
+    as_text = config_from_parameters({**flat, key: repr(flat[key])}, cfg.kind)
+    assert same_controllers(as_text, cfg)
+    changed = config_from_parameters({**flat, key: flat[key] * 1.5}, cfg.kind)
+    assert not same_controllers(changed, cfg), key
+    other_kind = load_config("pid_tuned" if cfg.kind != "pid" else "pltv_mpc")
+    assert not same_controllers(other_kind, cfg)

@@ -128,7 +128,8 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
                 # agreement), and the restart was not exercised; the valve's safety is asserted above.
                 # (17 and 25 s in two runs, before the peer-loss profile: README, Known limitations)
                 up = re.search(r"\[(\d+\.\d+)\] \[controller_node\]", new.output())
-                late = f"{float(up.group(1)) - t_restart * 1e-9:.1f} s" if up else "never"
+                late = (f"{float(up.group(1)) - t_restart * 1e-9:.1f} s" if up
+                        else "unknown (no timestamped line)")
                 pytest.skip(f"{a}: the new controller never agreed with the plant before the run ended "
                             f"(its first log line came {late} after the kill): restart not judged")
             assert shortfall, f"{a}: no command recorded after the restart"

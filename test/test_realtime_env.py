@@ -8,6 +8,7 @@ depends on it: README, Benchmarks).
 """
 from __future__ import annotations
 
+import os
 import signal
 import time
 
@@ -26,6 +27,7 @@ def test_process_env_in_realtime_only():
     # an explicit choice wins, variable by variable
     assert realtime.process_env("realtime", {VAR: "SYNCHRONOUS"}) == {PROFILE: OWN}
     assert realtime.process_env("realtime", {PROFILE: "/etc/my_profile.xml"}) == {VAR: "ASYNCHRONOUS"}
+    assert realtime.process_env("realtime", {VAR: "", PROFILE: ""}) == {VAR: "ASYNCHRONOUS", PROFILE: OWN}
 
 
 def test_peer_loss_profile_is_shipped_with_a_lease_shorter_than_fast_dds_default():
@@ -39,7 +41,9 @@ def test_peer_loss_profile_is_shipped_with_a_lease_shorter_than_fast_dds_default
     ({VAR: "SYNCHRONOUS", PROFILE: OWN}, [VAR]),
     ({VAR: "ASYNCHRONOUS"}, [PROFILE]),
     ({VAR: "asynchronous", PROFILE: OWN}, []),
-    ({VAR: "ASYNCHRONOUS", PROFILE: "/etc/my_profile.xml"}, []),  # the user's own profile: trusted
+    ({VAR: "ASYNCHRONOUS", PROFILE: OWN, "RMW_IMPLEMENTATION": "rmw_fastrtps_dynamic_cpp"}, []),
+    ({VAR: "ASYNCHRONOUS", PROFILE: "/nonexistent/profile.xml"}, [PROFILE]),  # a typo: Fast DDS's default
+    ({"RMW_IMPLEMENTATION": ""}, [VAR, PROFILE]),  # empty: the default rmw, rmw_fastrtps_cpp
     ({"RMW_IMPLEMENTATION": "rmw_cyclonedds_cpp"}, []),  # not rmw_fastrtps: its own transport
 ])
 def test_environment_warnings(environ, warns):
@@ -65,7 +69,7 @@ def test_realtime_node_started_as_the_launcher_does_publishes_asynchronously(sta
     with open(f"/proc/{p.pid}/environ", "rb") as f:
         env = dict(kv.split(b"=", 1) for kv in f.read().split(b"\0") if b"=" in kv)
     assert env.get(VAR.encode()) == b"ASYNCHRONOUS"
-    assert env.get(PROFILE.encode()) == OWN.encode()
+    assert env.get(PROFILE.encode()) == (os.environ.get(PROFILE) or OWN).encode()  # an explicit one wins
     assert f"{VAR} is" not in out and f"{PROFILE} is" not in out
 
 
@@ -86,7 +90,10 @@ def test_killed_realtime_node_leaves_the_graph_within_its_lease(start_node, ros_
     lease = realtime.lease_duration_s()
     bound = 10.0
     assert lease * 2 < bound < 20.0
-    p = start_node("drillarm_control", "controller_node", {"clock_mode": "realtime", "axes": ["slew"]})
+    if (os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp") not in realtime.FASTRTPS_RMWS:
+        pytest.skip("the profile is rmw_fastrtps's")
+    p = start_node("drillarm_control", "controller_node", {"clock_mode": "realtime", "axes": ["slew"]},
+                   env={PROFILE: OWN})  # this profile, whatever the environment names
     _wait_for(p, "real-time settings")
     with rosgraph.Graph(ros_domain) as g:
         topic = topics.sensor("slew")

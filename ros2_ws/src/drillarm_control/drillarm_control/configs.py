@@ -394,6 +394,16 @@ def flatten_axis(config: ControllerConfig, axis: str) -> dict[str, Any]:
     return out
 
 
+def same_controllers(a: ControllerConfig, b: ControllerConfig) -> bool:
+    """True when two configurations build the same controllers: the same kind and every section equal
+    field by field (names and descriptions aside; a field that cannot be compared counts as
+    different). controller_node keeps its running controllers on a parameter set for which this holds."""
+    try:
+        return bool(a.kind == b.kind and a.axes == b.axes)
+    except (TypeError, ValueError):
+        return False
+
+
 def config_from_parameters(params: dict[str, Any], kind: str, name: str = "ros",
                            inherits: str | Path | None = None) -> ControllerConfig:
     """Inverse of :func:`flatten_axis`: flat 'axis.section.key' parameters -> validated config.

@@ -104,6 +104,7 @@ from .configs import (
     list_configs,
     load_config,
     make_controller,
+    same_controllers,
     section_class,
 )
 from .model import build_model
@@ -172,16 +173,6 @@ class _Axis:
         self.answered_ns = -1             # stamp of the last sample answered
         self.matched = False
         self.waiting = False              # real time: answer the next sample on arrival (tick found none)
-
-
-def _same_config(a, b) -> bool:
-    """True when two controller configurations give the same controllers: the same kind and every
-    section equal field by field (names and descriptions aside; a field that cannot be compared
-    counts as different)."""
-    try:
-        return bool(a.kind == b.kind and a.axes == b.axes)
-    except (TypeError, ValueError):
-        return False
 
 
 class ControllerNode(Node):
@@ -416,7 +407,7 @@ class ControllerNode(Node):
                 cfg = self._build_config(flat)
                 # a set that leaves the configuration as it is (ros2 param load of a dump: every key
                 # on its own) keeps the running controllers: a rebuild re-initialises them
-                changed = new_period_ns != self.period_ns or not _same_config(cfg, self.config)
+                changed = new_period_ns != self.period_ns or not same_controllers(cfg, self.config)
                 if changed:
                     self._install_controllers(cfg, self.axes, period_s=new_period_ns / 1e9)
             except ParameterError as exc:

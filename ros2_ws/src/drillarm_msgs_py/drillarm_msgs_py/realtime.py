@@ -139,7 +139,7 @@ def process_env(clock_mode: str, environ: dict[str, str] | None = None) -> dict[
     env = os.environ if environ is None else environ
     if clock_mode != "realtime":
         return {}
-    return {k: v for k, v in REALTIME_PROCESS_ENV.items() if k not in env}
+    return {k: v for k, v in REALTIME_PROCESS_ENV.items() if not env.get(k)}  # empty = unset
 
 
 def lease_duration_s(profile: Path = PEER_LOSS_PROFILE) -> float:
@@ -150,10 +150,14 @@ def lease_duration_s(profile: Path = PEER_LOSS_PROFILE) -> float:
     return part.get("sec", 0.0) + part.get("nanosec", 0.0) * 1e-9
 
 
+FASTRTPS_RMWS = ("rmw_fastrtps_cpp", "rmw_fastrtps_dynamic_cpp")
+"""The rmw implementations that read both variables of REALTIME_PROCESS_ENV."""
+
+
 def environment_warnings(environ: dict[str, str] | None = None) -> list[str]:
     """Warnings for a realtime process started without the environment of :func:`process_env`."""
     env = os.environ if environ is None else environ
-    if env.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp") != "rmw_fastrtps_cpp":
+    if (env.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp") not in FASTRTPS_RMWS:
         return []  # another rmw: its own transport and discovery settings
     out = []
     mode = env.get(PUBLICATION_MODE_VAR, "")
@@ -162,9 +166,11 @@ def environment_warnings(environ: dict[str, str] | None = None) -> list[str]:
                    "process that stops taking messages can block this node's publish() for up to 1 s "
                    f"(README, Known limitations); start realtime nodes with {PUBLICATION_MODE_VAR}="
                    "ASYNCHRONOUS (the launcher does)")
-    if not env.get(PROFILES_VAR):
-        out.append(f"{PROFILES_VAR} is unset: a peer that dies stays matched for Fast DDS's default 20 s "
-                   "lease, and this process's real-time writer thread keeps sending to it (README, Known "
-                   f"limitations); start realtime nodes with {PROFILES_VAR}={PEER_LOSS_PROFILE} (the "
+    profile = env.get(PROFILES_VAR, "")
+    if not profile or not Path(profile).is_file():
+        what = "unset" if not profile else f"{profile!r}, which is not a file"
+        out.append(f"{PROFILES_VAR} is {what}: if this process dies, its peers keep it matched for Fast "
+                   "DDS's default 20 s lease and their real-time writer threads keep sending to it (README, "
+                   f"Known limitations); start realtime nodes with {PROFILES_VAR}={PEER_LOSS_PROFILE} (the "
                    "launcher does)")
     return out

@@ -18,7 +18,9 @@ from __future__ import annotations
 import functools
 import math
 import numbers
+from collections.abc import Mapping
 from dataclasses import MISSING, Field, dataclass, field, fields, replace
+from types import MappingProxyType
 from typing import Any, get_type_hints
 
 
@@ -60,10 +62,11 @@ def spec_of(f: Field) -> Spec:
 
 
 @functools.cache
-def _types(cls) -> dict[str, type]:
+def _types(cls) -> Mapping[str, type]:
     # cached: get_type_hints evaluates every annotation string anew, and a node start-up coerces
-    # hundreds of values (seconds of CPU for a new controller next to a busy real-time plant)
-    return get_type_hints(cls)
+    # hundreds of values (seconds of CPU for a new controller next to a busy real-time plant);
+    # read-only, since every caller shares it
+    return MappingProxyType(get_type_hints(cls))
 
 
 def coerce(cls, name: str, value: Any) -> Any:
