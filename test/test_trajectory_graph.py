@@ -111,6 +111,18 @@ def readme_message():
     return build(type_name, yaml.safe_load(body))
 
 
+def _stamp(msg) -> int:
+    return cv.stamp_to_ns(msg.header.stamp)
+
+
+def _truth_at(msgs: list, ns: int):
+    """The first message of ``msgs`` (in stamp order) stamped at or after ``ns``."""
+    i = len(msgs) - 1
+    while i > 0 and _stamp(msgs[i - 1]) >= ns:
+        i -= 1
+    return msgs[i]
+
+
 def _goal(positions: dict[str, float]):
     joints = list(positions)
     return cv.trajectory_msg(0, joints, [(0, tuple(positions[j] for j in joints), None, None)])
@@ -166,11 +178,17 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
             if short:
                 pytest.skip(f"goal {i} not reported in position: {short}")
             raise AssertionError((hole, {a: _status(status[a][-3:]) for a in axes}, ctrl.output()[-3000:]))
-        t_in = max(next(ns for ns, _, v in _status(status[a][n_status[a]:])
-                        if int(v["accepted"]) == i + 1 and v["in_position"] == "True") for a in axes)
+        t_in_ax = {a: next(ns for ns, _, v in _status(status[a][n_status[a]:])
+                           if int(v["accepted"]) == i + 1 and v["in_position"] == "True") for a in axes}
+        t_in = max(t_in_ax.values())
         row = {"hole": i, "time_s": (t_in - t_sent) / S}
+        # the true position of the sample the controller judged in position (the status carries its
+        # stamp): this process's 1 kHz ground-truth queue can lag the 10 Hz status by seconds on a
+        # loaded machine (realtime), so its newest message may be from earlier on the move
+        assert graph.spin_until(lambda t=t_in_ax: all(_stamp(truth[a][-1]) >= t[a] for a in axes), 120,
+                                alive=[ctrl, plant]), {a: (_stamp(truth[a][-1]), t_in_ax[a]) for a in axes}
         for a in axes:
-            y = cv.named_vector_values(truth[a][-1])["position"]
+            y = cv.named_vector_values(_truth_at(truth[a], t_in_ax[a]))["position"]
             row[f"{a}_error"] = y - hole[a]
             # judged on the true position: within the tolerance plus what the sensor adds
             assert abs(y - hole[a]) <= tol[a] + sensor_err[a], (i, a, y, hole[a])
