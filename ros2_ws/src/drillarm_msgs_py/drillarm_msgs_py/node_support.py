@@ -29,6 +29,13 @@ EXIT_INVALID_PARAMETERS = 2
 
 SPIN_SLICE_S = 0.1
 """Longest spin slice, s: how late a stop request or the node's ``done`` flag is seen."""
+ACK_WAIT_S = 5.0
+"""Before a node process exits: total wall time to wait for every matched reader to acknowledge what
+its nodes published, s. A reliable writer resends a lost sample only while its process lives (on
+the DDS heartbeat, ~3 s with Fast DDS defaults), so a reader that lagged at the end (the recorder
+on a loaded machine) would lose the last messages. A dead reader never acknowledges: one budget."""
+ACK_SLICE_S = 0.1
+"""One wait of that budget, s: how late a second stop signal is seen."""
 
 
 class ParameterError(ValueError):
@@ -234,6 +241,19 @@ def culprit(exc: BaseException, nodes: dict[str, object]) -> str | None:
     return by_file
 
 
+def wait_for_acks(nodes: Sequence[object], budget_s: float, interrupted: Callable[[], bool]) -> set[str]:
+    """Wait, ``budget_s`` in all, until every reliable publisher of ``nodes`` has every message
+    acknowledged by every matched reader; the topics still waiting after it (or when ``interrupted``)."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + budget_s
+    pending = [pub for node in nodes for pub in node.publishers]
+    while pending and time.monotonic() < end and not interrupted():
+        pending = [pub for pub in pending
+                   if not pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_SLICE_S * 1e9)))]
+    return {pub.topic_name for pub in pending}
+
+
 def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
               grace_after: Callable[[str], float] | None = None, process_name: str | None = None) -> int:
     """Initialise rclpy, build the nodes, spin them in ONE executor until one is ``done`` or
@@ -347,6 +367,11 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
                     code = 1
         for _, node in built:
             code = code or int(getattr(node, "exit_code", 0))
+        if rclpy.ok():
+            late = wait_for_acks([node for _, node in built], ACK_WAIT_S, lambda: len(stop) >= 2)
+            if late:
+                log.warning(f"not every reader acknowledged the last messages within {ACK_WAIT_S:g} s: "
+                            f"{', '.join(sorted(late))}")
         ex.shutdown()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
