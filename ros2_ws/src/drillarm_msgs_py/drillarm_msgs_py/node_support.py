@@ -367,7 +367,7 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
                     code = 1
         for _, node in built:
             code = code or int(getattr(node, "exit_code", 0))
-        if rclpy.ok():
+        if rclpy.ok() and code == 0:  # (a node that refused to run or failed has nothing to deliver)
             late = wait_for_acks([node for _, node in built], ACK_WAIT_S, lambda: len(stop) >= 2)
             if late:
                 log.warning(f"not every reader acknowledged the last messages within {ACK_WAIT_S:g} s: "
