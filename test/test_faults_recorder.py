@@ -19,6 +19,7 @@ expected failure that names the stall, not as a pass.
 from __future__ import annotations
 
 import hashlib
+import re
 import time
 from pathlib import Path
 
@@ -53,6 +54,17 @@ def _thread_states(pid: int) -> list[dict[str, str]]:
 
 def _digest(folder) -> dict[str, str]:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+LATE_JOIN_S = 2.0
+"""A restarted recorder judged on its content must have come up this long before the run's end, s
+(the content check needs more than 1000 ground-truth samples after the kill)."""
+
+
+def _log_time(output: str, text: str) -> float | None:
+    """The wall time (s) of the first log line whose message starts with ``text``."""
+    m = re.search(r"\[(\d+\.\d+)\] \[[^\]]+\]: " + re.escape(text), output)
+    return float(m.group(1)) if m else None
 
 
 def test_recorder_killed_and_restarted(tmp_path, ros_domain):
@@ -114,6 +126,13 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
     new = sorted(p for p in run.out_dir.iterdir() if p.name != "bag")
     assert len(new) == 2 and len({p.name for p in new}) == 2, new
     shortfall = realtime_shortfall(new[0], ("slew", "pitch"))
+    # recorders that came up too late for the rest of the run (start-up on a loaded machine: the
+    # refused restart and the two new ones took 8-10 s in fresh-clone run G) have nothing to judge
+    end_t = _log_time(run.procs["plant"].output(), "scenario end")
+    up_t = [_log_time(r.output(), "recording ") for r in (r1, r2)]
+    if not shortfall and end_t is not None and None not in up_t and end_t - max(up_t) < LATE_JOIN_S:
+        shortfall = (f"the restarted recorders came up {max(up_t) - kill_ns * 1e-9:.1f} s after the kill, "
+                     f"{end_t - max(up_t):.1f} s before the end of the run (less than {LATE_JOIN_S:g} s)")
     for b in new:
         assert (b / "metadata.yaml").is_file() and baglib.is_finished(baglib.mcap_files(b)[0])
         if shortfall:  # a machine that cannot run the loop gives late joiners no reliable history
