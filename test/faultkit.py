@@ -19,6 +19,7 @@ import fcntl
 import json
 import math
 import os
+import re
 import tempfile
 import time
 from collections.abc import Mapping, Sequence
@@ -195,6 +196,12 @@ def wait_for_graph(graph: rosgraph.Graph, topics_subs: Sequence[str] = (), topic
 
 
 # --- bag read-back ------------------------------------------------------------------------------
+def log_time(output: str, text: str = "") -> float | None:
+    """The wall time (s) of the first line of a node log whose message starts with ``text``."""
+    m = re.search(r"\[(\d+\.\d+)\] \[[^\]]+\]: " + re.escape(text), output)
+    return float(m.group(1)) if m else None
+
+
 def load(bag: Path):
     """``analysis.load_run`` of a bag (finished or not)."""
     from drillarm_bringup.analysis import load_run

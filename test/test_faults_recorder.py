@@ -19,7 +19,6 @@ expected failure that names the stall, not as a pass.
 from __future__ import annotations
 
 import hashlib
-import re
 import time
 from pathlib import Path
 
@@ -27,7 +26,7 @@ import numpy as np
 import pytest
 from drillarm_bringup import bag as baglib
 from drillarm_msgs_py import topics
-from faultkit import Run, load, realtime_shortfall, record_figure, write_scenario
+from faultkit import Run, load, log_time, realtime_shortfall, record_figure, write_scenario
 
 pytestmark = [pytest.mark.timeout(600), pytest.mark.realtime]
 
@@ -60,11 +59,6 @@ LATE_JOIN_S = 2.0
 """A restarted recorder judged on its content must have come up this long before the run's end, s
 (the content check needs more than 1000 ground-truth samples after the kill)."""
 
-
-def _log_time(output: str, text: str) -> float | None:
-    """The wall time (s) of the first log line whose message starts with ``text``."""
-    m = re.search(r"\[(\d+\.\d+)\] \[[^\]]+\]: " + re.escape(text), output)
-    return float(m.group(1)) if m else None
 
 
 def test_recorder_killed_and_restarted(tmp_path, ros_domain):
@@ -128,8 +122,8 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
     shortfall = realtime_shortfall(new[0], ("slew", "pitch"))
     # recorders that came up too late for the rest of the run (start-up on a loaded machine: the
     # refused restart and the two new ones took 8-10 s in fresh-clone run G) have nothing to judge
-    end_t = _log_time(run.procs["plant"].output(), "scenario end")
-    up_t = [_log_time(r.output(), "recording ") for r in (r1, r2)]
+    end_t = log_time(run.procs["plant"].output(), "scenario end")
+    up_t = [log_time(r.output(), "recording ") for r in (r1, r2)]
     if not shortfall and end_t is not None and None not in up_t and end_t - max(up_t) < LATE_JOIN_S:
         shortfall = (f"the restarted recorders came up {max(up_t) - kill_ns * 1e-9:.1f} s after the kill, "
                      f"{end_t - max(up_t):.1f} s before the end of the run (less than {LATE_JOIN_S:g} s)")

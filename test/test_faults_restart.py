@@ -36,6 +36,7 @@ from faultkit import (
     Run,
     last_diag,
     load,
+    log_time,
     raw_series,
     realtime_shortfall,
     record_figure,
@@ -127,8 +128,8 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
                 # plant's announcement when the run ended: it rightly sent nothing (SPEC 8, mode
                 # agreement), and the restart was not exercised; the valve's safety is asserted above.
                 # (17 and 25 s in two runs, before the peer-loss profile: README, Known limitations)
-                up = re.search(r"\[(\d+\.\d+)\] \[controller_node\]", new.output())
-                late = (f"{float(up.group(1)) - t_restart * 1e-9:.1f} s" if up
+                up = log_time(new.output())
+                late = (f"{up - t_restart * 1e-9:.1f} s" if up is not None
                         else "unknown (no timestamped line)")
                 pytest.skip(f"{a}: the new controller never agreed with the plant before the run ended "
                             f"(its first log line came {late} after the kill): restart not judged")
