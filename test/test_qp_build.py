@@ -17,7 +17,7 @@ from drillarm_control import kernels as K
 from drillarm_control.configs import config_from_parameters, flatten_axis, load_config, make_controller
 from drillarm_control.ltv_mpc import _SLACK_SCALE, LTVMPC, MPCParams
 from drillarm_control.model import build_model
-from drillarm_control.qp_backends import SOLVERS, DaqpBackend, OsqpBackend
+from drillarm_control.qp_backends import SOLVERS, DaqpBackend, OsqpBackend, scatter_dense
 from drillarm_sim.simulate import simulate
 
 TS = 1e-3
@@ -215,6 +215,60 @@ def test_backends_agree_on_recorded_qps(config, scenario, axis):
             assert abs(osq.x[0] - x_ref[0]) <= 10 * bound, (osq.x[0], x_ref[0], bound)
     assert osqp_failed <= 0.02 * len(qps)
     assert n_active > 0          # the recorded loop did hit the rate or current limits
+
+
+@pytest.mark.parametrize("config, scenario, axis", [("pltv_mpc", "step_slew", "slew"),
+                                                    ("pltv_mpc", "step_pitch", "pitch")])
+def test_daqp_c_api_equals_the_daqp_python_model_bit_for_bit(config, scenario, axis):
+    """The backend calls DAQP's C functions in the order daqp.Model does (drillarm_control.daqp_c), so
+    on the same QPs, in the same sequence, every solution, flag and iteration count is Model's exactly."""
+    import daqp
+
+    mpc, qps = _record(config, scenario, axis, 1.0)
+    assert len(qps) > 100
+    pr = mpc.params
+    n, m = mpc.n_var, mpc.n_con
+    dq = DaqpBackend(mpc._pat, n, m, pr)
+    ref = DaqpBackend(mpc._pat, n, m, pr)     # only its dense buffers and settings: Model solves them
+    model = None
+    iters = []
+    for px, q, ax, lv, uv in qps:
+        ok = dq.solve(px, q, ax, lv, uv, None)
+        scatter_dense(ref.p_rows, ref.p_ptr, ref.a_rows, ref.a_ptr, px, ax, lv, uv,
+                      ref.h, ref.ag, ref.bu, ref.bl)
+        ref.f[:] = q
+        ref.sense[:] = 0
+        if model is None:
+            model = daqp.Model()
+            model.settings = ref._settings()
+            assert model.setup(ref.h, ref.f, ref.ag, ref.bu, ref.bl, ref.sense)[0] >= 0
+        else:
+            model.update(H=ref.h, f=ref.f, A=ref.ag, bupper=ref.bu, blower=ref.bl, sense=ref.sense)
+        x, _fval, flag, info = model.solve()
+        assert ok == (flag == 1)
+        assert (dq.iterations, dq.solve_time_s >= 0.0) == (info["iterations"], True)
+        assert np.array_equal(dq._xs, x), (dq._xs, x)
+        iters.append(info["iterations"])
+    assert max(iters) > 1          # not only trivial QPs: some needed constraints added
+
+
+def test_daqp_workspace_layout_is_checked():
+    """A workspace whose sizes read back wrong (another DAQP's struct layout) is refused, not used."""
+    from drillarm_control import daqp_c
+
+    pr = MPCParams(Np=6, Nc=3)
+    mpc = LTVMPC(build_model("slew"), pr, TS)
+    be = mpc.backend
+    x = np.zeros(3)
+    mpc.solve(x, 0.0, 0.0, 3.5e6, 3.5e6, np.zeros(pr.Np), np.full(pr.Np + 1, 0.01))
+    ws = be._ws
+    assert ws.ready and mpc.last_info["qp_status"] == "solved"
+    ws.check_layout()                                     # the pinned wheel: sizes read back as written
+    ws.m += 1                                             # what a different struct layout would read
+    with pytest.raises(RuntimeError, match="layout mismatch"):
+        ws.check_layout()
+    ws.m -= 1
+    assert daqp_c.UPDATE_ALL == 31
 
 
 # --- injected bad QPs are never applied ---------------------------------------------------------------

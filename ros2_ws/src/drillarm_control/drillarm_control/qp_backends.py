@@ -12,7 +12,8 @@ takes the numbers as the solver wants them:
 * **daqp** (default): the first Nc rows and the last row are plain bounds of the variables, so
   they become DAQP's *simple bounds* (no row of A, no multiplication in the dual); the other
   Nc + 2 Np rows are the dense general constraints. H is dense (Nc + 1)^2. The workspace is set
-  up once (``daqp.Model``); every period H, f, A and the bounds are updated in it. Every solve
+  up once through DAQP's C API (:mod:`daqp_c`, the calls ``daqp.Model`` makes, without its
+  wrapper); every period H, f, A and the bounds are refilled in place and the LDP updated. Every solve
   starts from the empty working set (``sense`` all 0): the hot start from the previous working
   set (``update`` without ``sense``) made the lockstep graph differ from the offline simulator
   (not bit for bit, not even repeatable between graph runs) while a cold start reproduced it; on
@@ -119,21 +120,23 @@ class QPBackend:
 
 
 class DaqpBackend(QPBackend):
-    """Dense dual active-set solver DAQP, workspace set up once, cold start every period."""
+    """Dense dual active-set solver DAQP through its C API (:mod:`daqp_c`), workspace set up once,
+    cold start every period."""
 
     name = "daqp"
 
     def __init__(self, pattern: tuple, n: int, m: int, params) -> None:
         super().__init__(pattern, n, m, params)
-        import daqp
-        self._daqp = daqp
+        from .daqp_c import Workspace
         self.h = np.zeros((n, n))
         self.ag = np.zeros((m - n, n))
         self.f = np.zeros(n)
         self.bu = np.zeros(m)
         self.bl = np.zeros(m)
         self.sense = np.zeros(m, dtype=np.int32)
-        self._model = None
+        self._xs = np.zeros(n)                  # DAQP writes its solution here; x keeps the last accepted one
+        self._ws = Workspace(self.h, self.f, self.ag, self.bu, self.bl, self.sense, self._xs,
+                             self._settings())
 
     def _settings(self) -> dict:
         # eps_prox 0: H is positive definite (Q > 0, R + S > 0, rho > 0; MPCParams.validate), so no
@@ -146,27 +149,28 @@ class DaqpBackend(QPBackend):
         scatter_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, ax, lv, uv,
                       self.h, self.ag, self.bu, self.bl)
         self.f[:] = q
-        if self._model is None:
-            mdl = self._daqp.Model()
-            mdl.settings = self._settings()
-            flag, _ = mdl.setup(self.h, self.f, self.ag, self.bu, self.bl, self.sense)
-            if flag < 0:
-                self.status, self.iterations = f"setup_failed({flag})", 0
-                self.run_time_s = self.solve_time_s = time.perf_counter() - t0
-                return False
-            self._model = mdl
+        ws = self._ws
+        if not ws.ready:
+            flag = ws.setup()
+            stage = "setup_failed"
         else:
             self.sense[:] = 0       # cold start (see the module docstring: hot start broke lockstep)
-            self._model.update(H=self.h, f=self.f, A=self.ag, bupper=self.bu, blower=self.bl,
-                               sense=self.sense)
-        x, _fval, flag, info = self._model.solve()
+            flag = ws.update()
+            stage = "update_failed"
+        if flag < 0:
+            self.status, self.iterations, self.solve_time_s = f"{stage}({flag})", 0, 0.0
+            self.run_time_s = time.perf_counter() - t0
+            return False
+        res = ws.solve()
         self.run_time_s = time.perf_counter() - t0
-        self.solve_time_s = float(info["solve_time"])
-        self.iterations = int(info["iterations"])
-        ok = flag == 1 and K.all_finite(x, self.n)
+        flag = res.exitflag
+        self.solve_time_s = res.solve_time
+        self.iterations = res.iter
+        xs = self._xs
+        ok = flag == 1 and K.all_finite(xs, self.n)
         self.status = "solved" if ok else f"daqp_exitflag({flag})" if flag != 1 else "non_finite"
         if ok:
-            self.x[:] = x
+            self.x[:] = xs
         return ok
 
 
