@@ -186,8 +186,21 @@ def run_solvers(mpc: LTVMPC, windows: list[list[np.ndarray]]) -> dict[str, dict]
             # DAQP, production backend (scatter into dense form included in the time)
             t0 = time.thread_time()
             ok = dq.solve(px, q, ax, lv, uv, warm)
-            rec("daqp (Model, backend)", time.thread_time() - t0, ok, dq.x[0])
+            rec("daqp C API (backend)", time.thread_time() - t0, ok, dq.x[0])
             d = dense.fill(px, ax, lv, uv)
+            # the same cold-started DAQP through the wheel's Python wrapper (the backend before it
+            # called the C API): set up once, Model.update with every array and sense all 0
+            t0 = time.thread_time()
+            scatter_dense(*mpc._pat, px, ax, lv, uv, d.h, d.ag, d.bu, d.bl)
+            cold = np.zeros(m, dtype=np.int32)
+            if first:
+                mdl = daqp.Model()
+                mdl.settings = dq._settings()
+                mdl.setup(d.h, q, d.ag, d.bu, d.bl, cold)
+            else:
+                mdl.update(H=d.h, f=q, A=d.ag, bupper=d.bu, blower=d.bl, sense=cold)
+            x, _f, flag, _i = mdl.solve()
+            rec("daqp.Model (wrapper)", time.thread_time() - t0, flag == 1 and np.all(np.isfinite(x)), x[0])
             # DAQP, fresh set-up every call (the measurement)
             t0 = time.thread_time()
             x, _f, flag, _i = daqp.solve(d.h, q, d.ag, d.bu, d.bl, np.zeros(m, dtype=np.int32),

@@ -252,6 +252,34 @@ def test_daqp_c_api_equals_the_daqp_python_model_bit_for_bit(config, scenario, a
     assert max(iters) > 1          # not only trivial QPs: some needed constraints added
 
 
+@pytest.mark.parametrize("config, scenario, axis", [("pltv_mpc", "step_slew", "slew"),
+                                                    ("pltv_mpc_paper", "step_pitch", "pitch")])
+def test_compiled_period_equals_the_stepwise_period(config, scenario, axis):
+    """The DAQP period in one compiled call (ltv_mpc.mpc_period) and in steps (build, backend, plan:
+    the path of the first solve, of OSQP and of a qp_hook) give the same commands and diagnostics,
+    bit for bit, along a closed loop."""
+    runs = {}
+    for path in ("compiled", "stepwise"):
+        ctl = make_controller(axis, config)
+        if path == "stepwise":
+            ctl.mpc.qp_hook = lambda m: None          # any hook takes the stepwise path
+        seen = []
+        orig = ctl.step
+
+        def step(*a, _orig=orig, _ctl=ctl, _seen=seen):
+            i = _orig(*a)
+            d, li = _ctl.diagnostics, _ctl.mpc.last_info
+            _seen.append((i, d.qp_status, d.iterations, d.fallbacks, d.holding, d.u_effective_A, tuple(d.z),
+                          li["fallback"], li["predicted_y1"]))
+            return i
+        ctl.step = step
+        simulate(scenario, config, duration_s=1.0, controllers={axis: ctl}, axes=(axis,))
+        runs[path] = seen
+    assert len(runs["compiled"]) == 1000
+    assert sum(r[1] == "solved" for r in runs["compiled"]) > 100
+    assert runs["compiled"] == runs["stepwise"]
+
+
 def test_daqp_workspace_layout_is_checked():
     """A workspace whose sizes read back wrong (another DAQP's struct layout) is refused, not used."""
     from drillarm_control import daqp_c

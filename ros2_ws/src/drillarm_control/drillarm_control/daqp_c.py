@@ -26,7 +26,9 @@ from __future__ import annotations
 import ctypes
 from ctypes import POINTER, c_double, c_int, c_void_p
 
+import llvmlite.binding as llb
 import numpy as np
+from numba import types
 
 _P = c_void_p
 
@@ -102,6 +104,32 @@ def library() -> ctypes.CDLL:
     return _LIB
 
 
+def _register_symbols() -> None:
+    """Make the two per-period C functions callable from numba-compiled code by name.
+
+    The compiled code references the symbols, not an address, so numba's on-disk cache stays
+    valid across processes (each process registers the addresses of its own load of the library).
+    """
+    lib = library()
+    for name in ("daqp_update_ldp", "daqp_solve"):
+        llb.add_symbol(name, ctypes.cast(getattr(lib, name), c_void_p).value)
+
+
+_register_symbols()
+
+# pointers passed as intp: the same register class and width as a pointer on the 64-bit ABIs
+update_ldp_c = types.ExternalFunction("daqp_update_ldp", types.int32(types.int32, types.intp, types.intp))
+"""numba: ``int daqp_update_ldp(int mask, DAQPWorkspace* work, DAQPProblem* qp)``."""
+solve_c = types.ExternalFunction("daqp_solve", types.void(types.intp, types.intp))
+"""numba: ``void daqp_solve(DAQPResult* res, DAQPWorkspace* work)``."""
+
+RES_EXITFLAG = Result.exitflag.offset // 4
+"""Index of DAQPResult.exitflag in the result struct read as int32."""
+RES_ITER = Result.iter.offset // 4
+RES_SOLVE_TIME = Result.solve_time.offset // 8
+"""Index of DAQPResult.solve_time in the result struct read as float64."""
+
+
 def _addr(a: np.ndarray) -> int:
     if not a.flags.c_contiguous:
         raise ValueError("DAQP arrays must be C-contiguous")
@@ -136,6 +164,13 @@ class Workspace:
         self._ready = False
         self._update = self._lib.daqp_update_ldp
         self._solve = self._lib.daqp_solve
+        self.addrs = np.array([self._p_work, self._p_qp, self._p_res], dtype=np.intp)
+        """Addresses for compiled callers: workspace, problem, result."""
+        self.res_i32 = np.ctypeslib.as_array((ctypes.c_int32 * (ctypes.sizeof(Result) // 4)).from_address(
+            self._p_res))
+        self.res_f64 = np.ctypeslib.as_array((ctypes.c_double * (ctypes.sizeof(Result) // 8)).from_address(
+            self._p_res))
+        """The result struct as int32 / float64 arrays (views: :data:`RES_EXITFLAG`, ...)."""
 
     def _apply_settings(self) -> None:
         s = self._work.settings.contents

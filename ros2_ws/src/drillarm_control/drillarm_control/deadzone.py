@@ -22,7 +22,58 @@ from __future__ import annotations
 
 import math
 
+from numba import njit
+
 MODES: tuple[str, ...] = ("off", "hard", "smooth")
+"""Values of the ``deadzone.mode`` setting; the index is the mode code of the compiled functions."""
+OFF, HARD, SMOOTH = 0, 1, 2
+
+
+@njit(cache=True)
+def dz_offset(mode, u_dz, width, u):
+    """u_c(u), A (``mode``: OFF, HARD, SMOOTH)."""
+    if mode == OFF or u_dz == 0.0:
+        return 0.0
+    if mode == HARD:
+        return u_dz if u > 0 else -u_dz if u < 0 else 0.0
+    return u_dz * math.tanh(u / width)
+
+
+@njit(cache=True)
+def dz_command(mode, u_dz, width, u):
+    """Valve current i = u + u_c(u) for the effective current u, A."""
+    return u + dz_offset(mode, u_dz, width, u)
+
+
+@njit(cache=True)
+def dz_effective(u_dz, i):
+    """Effective current the (identified) valve gives for command i: sgn(i) max(|i| - u_dz, 0), A."""
+    a = abs(i) - u_dz
+    if a <= 0.0:
+        return 0.0
+    return a if i > 0 else -a
+
+
+@njit(cache=True)
+def dz_inverse(mode, u_dz, width, i):
+    """The u whose command is i (the map u -> i is strictly increasing), A."""
+    if mode == OFF or u_dz == 0.0:
+        return i
+    if mode == HARD:
+        if abs(i) <= u_dz:
+            return 0.0
+        return i - math.copysign(u_dz, i)
+    # Newton on g(u) = u + u_dz tanh(u/w) - i; g' >= 1, start from the hard inverse
+    u = i - math.copysign(u_dz, i) if abs(i) > u_dz else i / (1.0 + u_dz / width)
+    for _ in range(30):
+        t = math.tanh(u / width)
+        g = u + u_dz * t - i
+        dg = 1.0 + u_dz * (1.0 - t * t) / width
+        du = g / dg
+        u -= du
+        if abs(du) < 1e-15:
+            break
+    return u
 
 
 class DeadZoneCompensator:
@@ -37,43 +88,22 @@ class DeadZoneCompensator:
             raise ValueError(f"dead-zone width must be a finite current > 0 A, got {width!r}")
         self.u_dz = float(u_dz)
         self.mode = mode
+        self.code = MODES.index(mode)
+        """The mode as the compiled functions take it (OFF, HARD, SMOOTH)."""
         self.width = float(width)
 
     def offset(self, u: float) -> float:
         """u_c(u), A."""
-        if self.mode == "off" or self.u_dz == 0.0:
-            return 0.0
-        if self.mode == "hard":
-            return self.u_dz if u > 0 else -self.u_dz if u < 0 else 0.0
-        return self.u_dz * math.tanh(u / self.width)
+        return dz_offset(self.code, self.u_dz, self.width, float(u))
 
     def command(self, u: float) -> float:
         """Valve current i = u + u_c(u) for the effective current u, A."""
-        return u + self.offset(u)
+        return dz_command(self.code, self.u_dz, self.width, float(u))
 
     def effective(self, i: float) -> float:
         """Effective current the (identified) valve gives for command i: sgn(i) max(|i| - u_dz, 0)."""
-        a = abs(i) - self.u_dz
-        if a <= 0.0:
-            return 0.0
-        return a if i > 0 else -a
+        return dz_effective(self.u_dz, float(i))
 
     def inverse(self, i: float) -> float:
         """The u whose command is i (the map u -> i is strictly increasing), A."""
-        if self.mode == "off" or self.u_dz == 0.0:
-            return i
-        if self.mode == "hard":
-            if abs(i) <= self.u_dz:
-                return 0.0
-            return i - math.copysign(self.u_dz, i)
-        # Newton on g(u) = u + u_dz tanh(u/w) - i; g' >= 1, start from the hard inverse
-        u = i - math.copysign(self.u_dz, i) if abs(i) > self.u_dz else i / (1.0 + self.u_dz / self.width)
-        for _ in range(30):
-            t = math.tanh(u / self.width)
-            g = u + self.u_dz * t - i
-            dg = 1.0 + self.u_dz * (1.0 - t * t) / self.width
-            du = g / dg
-            u -= du
-            if abs(du) < 1e-15:
-                break
-        return u
+        return dz_inverse(self.code, self.u_dz, self.width, float(i))

@@ -33,12 +33,13 @@ import time
 
 import numpy as np
 from drillarm_msgs_py.diagnostics import ControllerStatus
+from numba import njit
 
 from . import kernels as K
 from .base import StepDiagnostics, check_reference_status, finite_measurement
-from .deadzone import DeadZoneCompensator
+from .deadzone import DeadZoneCompensator, dz_command, dz_effective, dz_inverse
 from .delay import DelayCompensatedESO, DelayParams, DriveHistory
-from .eso import ModelESO
+from .eso import ModelESO, _predict
 from .friction_ff import FrictionFeedforward
 from .ltv_mpc import LTVMPC
 from .model import AxisModel
@@ -48,6 +49,41 @@ __all__ = ["EsoMpcController", "StandstillParams"]
 
 _HOLD_INFO = {"qp_status": "hold", "fallback": None, "osqp_solve_time_s": 0.0, "osqp_run_time_s": 0.0,
               "iterations": 0}
+
+
+FIN_I, FIN_U, FIN_U_EFF, FIN_B, FIN_W_FRIC = 0, 1, 2, 3, 4
+FIN_SIZE = 5
+"""Slots of the ``out`` vector of :func:`finish_period`."""
+
+
+@njit(cache=True)
+def finish_period(pv, dz_mode, u_dz, width, u_des, i_prev, du_max, u_max, y_est, pm1, pm2, w_first,
+                  at_state, z, predict, ad, g, k, zp, out):
+    """Steps 5-6 of the period in one compiled call (module docstring): the valve command for the
+    effective current ``u_des`` (dead-zone compensation, then |i - i(k-1)| <= du_max and |i| <= u_max;
+    a non-finite i becomes 0 A), the effective current it gives, and (``predict``) the ESO time
+    update with it. Fills ``out`` (:data:`FIN_I` ...): i, the u whose command is i, u_eff, the model
+    gain b and the state friction term."""
+    i = dz_command(dz_mode, u_dz, width, u_des)
+    lo, hi = i_prev - du_max, i_prev + du_max
+    i = lo if i < lo else hi if i > hi else i
+    i = -u_max if i < -u_max else u_max if i > u_max else i
+    if not math.isfinite(i):                  # never reached in practice: NaN never reaches the valve
+        i = 0.0
+    u_eff = dz_effective(u_dz, i)
+    b = K.model_b(pv, y_est, pm1, pm2, u_eff)
+    w0 = K.model_xi(pv, y_est, pm1, pm2) + w_first
+    w_fric = 0.0
+    if at_state:
+        w_fric = K.friction_accel_term(pv, z[1], z[2])
+        w0 += w_fric
+    if predict:
+        _predict(ad[k], g[k], z, b * u_eff + w0, zp)
+    out[FIN_I] = i
+    out[FIN_U] = dz_inverse(dz_mode, u_dz, width, i)
+    out[FIN_U_EFF] = u_eff
+    out[FIN_B] = b
+    out[FIN_W_FRIC] = w_fric
 
 
 class EsoMpcController:
@@ -77,6 +113,12 @@ class EsoMpcController:
         self._ref_eff = np.zeros(self.preview + 1)
         self._x0 = np.zeros(3)
         self.diagnostics = StepDiagnostics()
+        self._fin = np.zeros(FIN_SIZE)
+        # the ESO's time-update tables (Ad, G per stroke) and its prior, for finish_period; with a
+        # delay the compensating ESO predicts itself (push_command), and these are placeholders
+        base_eso = eso if self._n_delay == 0 else None
+        self._eso_tables = ((base_eso._ad, base_eso._g, base_eso._zp) if base_eso is not None
+                            else (np.zeros((1, 4, 4)), np.zeros((1, 4)), np.zeros(4)))
         self.reset(0.5 * (model.y_min + model.y_max), model.p_s / 2, model.p_s / 2)
 
     def reset(self, position: float, p1: float, p2: float) -> None:
@@ -166,26 +208,20 @@ class EsoMpcController:
             info = self.mpc.last_info
             if info["fallback"] is not None and status == ControllerStatus.OK:
                 status = ControllerStatus.FALLBACK
-        i = self.dz.command(u_des)
-        lo, hi = self.i - self.du_max, self.i + self.du_max
-        i = lo if i < lo else hi if i > hi else i
-        um = self.u_max
-        i = -um if i < -um else um if i > um else i
-        if not math.isfinite(i):                  # never reached in practice: NaN never reaches the valve
-            i = 0.0
+        fin = self._fin
+        eso = self.eso
+        delayed = self._n_delay > 0
+        tables = self._eso_tables
+        finish_period(pv, self.dz.code, self.dz.u_dz, self.dz.width, u_des, self.i, self.du_max, self.u_max,
+                      y_est, pm1, pm2, w_seq[0], self.friction.at_state, z, not delayed, tables[0],
+                      tables[1], 0 if delayed else eso._k, tables[2], fin)
+        i = float(fin[FIN_I])
         self.i = i
-        self.u = self.dz.inverse(i)
-        u_eff = self.dz.effective(i)
-        b = K.model_b(pv, y_est, pm1, pm2, u_eff)
-        w0 = K.model_xi(pv, y_est, pm1, pm2) + w_seq[0]
-        w_fric = 0.0
-        if self.friction.at_state:
-            w_fric = K.friction_accel_term(pv, float(z[1]), float(z[2]))
-            w0 += w_fric
-        if self._n_delay:
-            self.eso.push_command(u_eff, w_seq[0] + w_fric)
-        else:
-            self.eso.predict(b, u_eff, w0)
+        self.u = float(fin[FIN_U])
+        u_eff = fin[FIN_U_EFF]
+        b = fin[FIN_B]
+        if delayed:
+            eso.push_command(float(u_eff), float(w_seq[0] + fin[FIN_W_FRIC]))
         if self._n_delay:
             w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
             self._force_drives.push(b * u_eff + w_s)

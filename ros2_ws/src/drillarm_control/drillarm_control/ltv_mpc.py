@@ -42,7 +42,13 @@ from numba import njit
 
 from . import kernels as K
 from .model import AxisModel
-from .qp_backends import SOLVERS, make_backend
+from .qp_backends import (
+    DAQP_OUT_SIZE,
+    SOLVERS,
+    DaqpBackend,
+    daqp_solve_dense,
+    make_backend,
+)
 
 _INF = 1e30
 _SLACK_SCALE = 1e-3   # eps = _SLACK_SCALE * s: slack variable s in mrad / mm (QP conditioning)
@@ -411,6 +417,79 @@ def check_qp(work, n_fin, l_off, m_rows):
     return True
 
 
+PLAN_LEFT, PLAN_FALLBACKS, PLAN_SOLVES = 0, 1, 2
+"""Slots of the MPC's integer state ``ist``: moves of the accepted plan not yet used, QP failures,
+QPs built."""
+FALLBACK_NONE, FALLBACK_SHIFTED, FALLBACK_HOLD = 0, 1, 2
+FALLBACKS: tuple[str | None, ...] = (None, "shifted_plan", "hold")
+"""``last_info['fallback']`` by fallback code."""
+OUT_FALLBACK, OUT_PREDICTED_Y1, OUT_INPUTS_OK, OUT_SOLVED = DAQP_OUT_SIZE, DAQP_OUT_SIZE + 1, \
+    DAQP_OUT_SIZE + 2, DAQP_OUT_SIZE + 3
+OUT_SIZE = DAQP_OUT_SIZE + 4
+"""Slots of the ``out`` vector of :func:`mpc_period`: the backend's (qp_backends.DAQP_OUT_*), then the
+fallback code, the predicted y_1, whether the QP was sound and whether its solution was applied."""
+
+
+@njit(cache=True)
+def apply_plan(plan, ist, solved, x, u_prev, du_max, u_max, work, o_yfree, o_srsp, out):
+    """The increment of this period from the solve's outcome (SPEC 4.2, fallback), in A; sets ``ist``.
+
+    A certified solution x (mA) becomes the plan; after a failed solve the accepted plan is shifted
+    by one move (while it lasts), then du = 0. du and u_prev + du are clamped to the limits.
+    """
+    nc = plan.size
+    ist[PLAN_SOLVES] += 1
+    if solved:
+        for i in range(nc):
+            plan[i] = x[i]
+        for i in range(nc):
+            plan[i] *= 1e-3
+        ist[PLAN_LEFT] = nc
+        du = plan[0]
+        fb = FALLBACK_NONE
+    else:
+        ist[PLAN_FALLBACKS] += 1
+        if ist[PLAN_LEFT] > 1:
+            for i in range(nc - 1):
+                plan[i] = plan[i + 1]
+            plan[nc - 1] = 0.0
+            ist[PLAN_LEFT] -= 1
+            du = plan[0]
+            fb = FALLBACK_SHIFTED
+        else:
+            for i in range(nc):
+                plan[i] = 0.0
+            ist[PLAN_LEFT] = 0
+            du = 0.0
+            fb = FALLBACK_HOLD
+    du = min(max(du, -du_max), du_max)
+    u_new = min(max(u_prev + du, -u_max), u_max)
+    out[OUT_FALLBACK] = fb
+    out[OUT_PREDICTED_Y1] = work[o_yfree] + work[o_srsp] * du * 1e3
+    return u_new - u_prev
+
+
+@njit(cache=True)
+def mpc_period(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work, n_fin, l_off, m_rows, o_px, o_q, o_ax,
+               o_yfree, o_srsp, p_rows, p_ptr, a_rows, a_ptr, h, ag, f, bu, bl, sense, xs, x, addrs,
+               res_i32, res_f64, plan, ist, du_max, u_max, out):
+    """One MPC period with the DAQP backend in one compiled call: :func:`build_qp`, the solve
+    (:func:`qp_backends.daqp_solve_dense`) and :func:`apply_plan`. Returns du (A)."""
+    ok_inputs = build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work)
+    n_px = p_rows.size
+    n_ax = a_rows.size
+    n = xs.size
+    solved = False
+    out[OUT_INPUTS_OK] = 1.0 if ok_inputs else 0.0
+    if ok_inputs:
+        solved = daqp_solve_dense(p_rows, p_ptr, a_rows, a_ptr, work[o_px:o_px + n_px], work[o_q:o_q + n],
+                                  work[o_ax:o_ax + n_ax], work[l_off:l_off + m_rows],
+                                  work[l_off + m_rows:l_off + 2 * m_rows], h, ag, f, bu, bl, sense, xs, x,
+                                  addrs, res_i32, res_f64, out)
+    out[OUT_SOLVED] = 1.0 if solved else 0.0
+    return apply_plan(plan, ist, solved, x, u_prev, du_max, u_max, work, o_yfree, o_srsp, out)
+
+
 class LTVMPC:
     """Condensed LTV-MPC of one axis; the QP solver backend is set up once and updated every period."""
 
@@ -445,9 +524,11 @@ class LTVMPC:
         diagnostics) hold the selected backend's own solve time and its run time (update + solve)."""
         self.plan = np.zeros(params.Nc)
         """Last accepted plan dU in A."""
-        self._plan_left = 0
-        self.fallbacks = 0
-        self.solves = 0
+        self._ist = np.zeros(3, dtype=np.int64)
+        """PLAN_LEFT, PLAN_FALLBACKS, PLAN_SOLVES (compiled code updates them in place)."""
+        self._out = np.zeros(OUT_SIZE)
+        o = _work_offsets(params.Np, params.Nc)
+        self._o_px, self._o_q, self._o_ax, self._o_yfree, self._o_srsp = o[0], o[1], o[2], o[5], o[6]
         self.qp_hook: Callable[[LTVMPC], None] | None = None
         """Called with the MPC after each QP is built and before it is checked and solved (offline
         studies: scripts/bench_qp.py captures the QPs, the tests inject bad ones); None in service."""
@@ -462,10 +543,20 @@ class LTVMPC:
                 "A": sp.csc_matrix((self._ax.copy(), a_rows, a_ptr), shape=(m, n)).toarray(),
                 "l": self._l.copy(), "u": self._u.copy()}
 
+    @property
+    def fallbacks(self) -> int:
+        """QP failures so far (the fallback was applied)."""
+        return int(self._ist[PLAN_FALLBACKS])
+
+    @property
+    def solves(self) -> int:
+        """QPs built so far."""
+        return int(self._ist[PLAN_SOLVES])
+
     def reset(self) -> None:
         """Forget the plan (the solver and its sparsity stay)."""
         self.plan[:] = 0.0
-        self._plan_left = 0
+        self._ist[PLAN_LEFT] = 0
 
     def solve(self, x0: np.ndarray, z4: float, u_prev: float, p1: float, p2: float,
               w_seq: np.ndarray, ref: np.ndarray) -> float:
@@ -476,13 +567,43 @@ class LTVMPC:
         t_k .. t_k+(Np-1) Ts, ``ref`` the reference at t_k .. t_k+Np Ts.
         """
         pr = self.params
+        be = self.backend
+        out = self._out
+        li = self.last_info
+        t0 = time.perf_counter()
+        if self.qp_hook is None and type(be) is DaqpBackend and be._ws.ready:
+            # the whole period in one compiled call (build, DAQP through its C API, plan)
+            ws = be._ws
+            du = mpc_period(self.model.pv, self._cfg, x0, z4, u_prev, p1, p2, w_seq, ref, self._work,
+                            self._n_fin, self._l_off, self.n_con, self._o_px, self._o_q, self._o_ax,
+                            self._o_yfree, self._o_srsp, be.p_rows, be.p_ptr, be.a_rows, be.a_ptr,
+                            be.h, be.ag, be.f, be.bu, be.bl, be.sense, be._xs, be.x, ws.addrs, ws.res_i32,
+                            ws.res_f64, self.plan, self._ist, pr.du_max, pr.u_max, out)
+            wall = time.perf_counter() - t0
+            if out[OUT_INPUTS_OK] != 0.0:
+                be.read_out(out)
+                li["qp_status"], li["iterations"] = be.status, be.iterations
+                li["osqp_solve_time_s"] = be.solve_time_s
+            else:
+                li["qp_status"], li["iterations"], li["osqp_solve_time_s"] = "invalid_qp", 0, 0.0
+            li["osqp_run_time_s"] = wall
+        else:
+            du = self._solve_stepwise(x0, z4, u_prev, p1, p2, w_seq, ref, t0)
+            wall = time.perf_counter() - t0
+        li["fallback"] = FALLBACKS[int(out[OUT_FALLBACK])]
+        li["osqp_wall_s"] = wall
+        li["predicted_y1"] = float(out[OUT_PREDICTED_Y1])
+        return du
+
+    def _solve_stepwise(self, x0, z4, u_prev, p1, p2, w_seq, ref, t0: float) -> float:
+        """The period in steps (the first DAQP solve sets its workspace up; OSQP; a ``qp_hook``)."""
+        pr = self.params
         nc = pr.Nc
         ok_inputs = build_qp(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
                              w_seq, ref, self._work)
         if self.qp_hook is not None:
             self.qp_hook(self)
             ok_inputs = check_qp(self._work, self._n_fin, self._l_off, self.n_con)
-        t0 = time.perf_counter()
         status = "invalid_qp"
         solved = False
         qp_time = 0.0
@@ -496,31 +617,9 @@ class LTVMPC:
             ws[nc - 1:] = 0.0
             solved = be.solve(self._px, self._q, self._ax, self._l, self._u, ws)
             status, qp_time, qp_run, iters = be.status, be.solve_time_s, be.run_time_s, be.iterations
-        self.solves += 1
-        if solved:
-            self.plan[:] = be.x[:nc]
-            self.plan *= 1e-3
-            self._plan_left = nc
-            du = float(self.plan[0])
-            fallback = None
-        else:
-            self.fallbacks += 1
-            if self._plan_left > 1:
-                self.plan[:-1] = self.plan[1:].copy()
-                self.plan[-1] = 0.0
-                self._plan_left -= 1
-                du = float(self.plan[0])
-                fallback = "shifted_plan"
-            else:
-                self.plan[:] = 0.0
-                self._plan_left = 0
-                du = 0.0
-                fallback = "hold"
-        du = min(max(du, -pr.du_max), pr.du_max)
-        u_new = min(max(u_prev + du, -pr.u_max), pr.u_max)
+        du = apply_plan(self.plan, self._ist, solved, be.x, float(u_prev), pr.du_max, pr.u_max, self._work,
+                        self._o_yfree, self._o_srsp, self._out)
         li = self.last_info
-        li["qp_status"], li["fallback"], li["iterations"] = status, fallback, iters
+        li["qp_status"], li["iterations"] = status, iters
         li["osqp_solve_time_s"], li["osqp_run_time_s"] = qp_time, qp_run
-        li["osqp_wall_s"] = time.perf_counter() - t0
-        li["predicted_y1"] = float(self._yfree[0] + self._srsp[0] * du * 1e3)
-        return u_new - u_prev
+        return du

@@ -35,6 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from . import daqp_c
 from . import kernels as K
 
 SOLVERS: tuple[str, ...] = ("daqp", "osqp")
@@ -100,6 +101,65 @@ def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
         bl[n + i] = l_r / nrm if l_r > -DAQP_INF else l_r
 
 
+DAQP_SOLVED, DAQP_NOT_OPTIMAL, DAQP_NON_FINITE, DAQP_UPDATE_FAILED = 0, 1, 2, 3
+"""Outcome codes of :func:`daqp_solve_dense` (the backend's ``status``: 'solved',
+'daqp_exitflag(flag)', 'non_finite', 'update_failed(flag)')."""
+DAQP_OUT_CODE, DAQP_OUT_FLAG, DAQP_OUT_ITER, DAQP_OUT_SOLVE_TIME = 0, 1, 2, 3
+DAQP_OUT_SIZE = 4
+"""Slots of the ``out`` vector of :func:`daqp_solve_dense`: code, DAQP flag, iterations, DAQP's
+solve time (s)."""
+
+
+@njit(cache=True)
+def daqp_solve_dense(p_rows, p_ptr, a_rows, a_ptr, px, q, ax, lv, uv, h, ag, f, bu, bl, sense, xs, x,
+                     addrs, res_i32, res_f64, out):
+    """One period of the set-up DAQP workspace, compiled (no Python object, no allocation).
+
+    Scatter the OSQP-form QP into the workspace's dense arrays, cold start (sense 0), update the
+    LDP and solve through the C API (:mod:`daqp_c`), as :class:`DaqpBackend` does; ``x`` takes the
+    solution only when it is certified and finite. Returns True for an accepted solution; ``out``
+    gets :data:`DAQP_OUT_CODE` and the rest.
+    """
+    scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl)
+    n = f.size
+    for i in range(n):
+        f[i] = q[i]
+    for i in range(sense.size):
+        sense[i] = 0                   # cold start (module docstring)
+    flag = daqp_c.update_ldp_c(np.int32(daqp_c.UPDATE_ALL), addrs[0], addrs[1])
+    if flag < 0:
+        out[DAQP_OUT_CODE], out[DAQP_OUT_FLAG], out[DAQP_OUT_ITER], out[DAQP_OUT_SOLVE_TIME] = (
+            DAQP_UPDATE_FAILED, flag, 0.0, 0.0)
+        return False
+    daqp_c.solve_c(addrs[2], addrs[0])
+    flag = res_i32[daqp_c.RES_EXITFLAG]
+    out[DAQP_OUT_FLAG] = flag
+    out[DAQP_OUT_ITER] = res_i32[daqp_c.RES_ITER]
+    out[DAQP_OUT_SOLVE_TIME] = res_f64[daqp_c.RES_SOLVE_TIME]
+    if flag != 1:
+        out[DAQP_OUT_CODE] = DAQP_NOT_OPTIMAL
+        return False
+    if not K.all_finite(xs, n):
+        out[DAQP_OUT_CODE] = DAQP_NON_FINITE
+        return False
+    for i in range(n):
+        x[i] = xs[i]
+    out[DAQP_OUT_CODE] = DAQP_SOLVED
+    return True
+
+
+def daqp_status(out) -> str:
+    """The backend status text of a :func:`daqp_solve_dense` outcome."""
+    code, flag = int(out[DAQP_OUT_CODE]), int(out[DAQP_OUT_FLAG])
+    if code == DAQP_SOLVED:
+        return "solved"
+    if code == DAQP_NON_FINITE:
+        return "non_finite"
+    if code == DAQP_UPDATE_FAILED:
+        return f"update_failed({flag})"
+    return f"daqp_exitflag({flag})"
+
+
 class QPBackend:
     """Interface: ``solve(px, q, ax, l, u, warm)`` -> ok; fills x, status, solve_time_s, run_time_s,
     iterations. ``warm``: the shifted previous plan in the decision units (used by OSQP)."""
@@ -137,6 +197,8 @@ class DaqpBackend(QPBackend):
         self._xs = np.zeros(n)                  # DAQP writes its solution here; x keeps the last accepted one
         self._ws = Workspace(self.h, self.f, self.ag, self.bu, self.bl, self.sense, self._xs,
                              self._settings())
+        self.out = np.zeros(DAQP_OUT_SIZE)
+        """The last solve's outcome (:data:`DAQP_OUT_CODE` ...)."""
 
     def _settings(self) -> dict:
         # eps_prox 0: H is positive definite (Q > 0, R + S > 0, rho > 0; MPCParams.validate), so no
@@ -146,32 +208,43 @@ class DaqpBackend(QPBackend):
 
     def solve(self, px, q, ax, lv, uv, warm) -> bool:
         t0 = time.perf_counter()
-        scatter_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, ax, lv, uv,
-                      self.h, self.ag, self.bu, self.bl)
-        self.f[:] = q
         ws = self._ws
         if not ws.ready:
+            scatter_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, ax, lv, uv,
+                          self.h, self.ag, self.bu, self.bl)
+            self.f[:] = q
             flag = ws.setup()
-            stage = "setup_failed"
+            if flag < 0:
+                self.status, self.iterations, self.solve_time_s = f"setup_failed({flag})", 0, 0.0
+                self.run_time_s = time.perf_counter() - t0
+                return False
+            res = ws.solve()
+            out = self.out
+            out[DAQP_OUT_FLAG], out[DAQP_OUT_ITER] = res.exitflag, res.iter
+            out[DAQP_OUT_SOLVE_TIME] = res.solve_time
+            ok = res.exitflag == 1 and K.all_finite(self._xs, self.n)
+            out[DAQP_OUT_CODE] = (DAQP_SOLVED if ok else DAQP_NOT_OPTIMAL if res.exitflag != 1
+                                  else DAQP_NON_FINITE)
+            if ok:
+                self.x[:] = self._xs
         else:
-            self.sense[:] = 0       # cold start (see the module docstring: hot start broke lockstep)
-            flag = ws.update()
-            stage = "update_failed"
-        if flag < 0:
-            self.status, self.iterations, self.solve_time_s = f"{stage}({flag})", 0, 0.0
-            self.run_time_s = time.perf_counter() - t0
-            return False
-        res = ws.solve()
+            ok = self.solve_compiled(px, q, ax, lv, uv)
         self.run_time_s = time.perf_counter() - t0
-        flag = res.exitflag
-        self.solve_time_s = res.solve_time
-        self.iterations = res.iter
-        xs = self._xs
-        ok = flag == 1 and K.all_finite(xs, self.n)
-        self.status = "solved" if ok else f"daqp_exitflag({flag})" if flag != 1 else "non_finite"
-        if ok:
-            self.x[:] = xs
+        self.read_out(self.out)
         return ok
+
+    def solve_compiled(self, px, q, ax, lv, uv) -> bool:
+        """:func:`daqp_solve_dense` on this backend's workspace (set up); ``read_out`` fills the fields."""
+        ws = self._ws
+        return daqp_solve_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, q, ax, lv, uv,
+                                self.h, self.ag, self.f, self.bu, self.bl, self.sense, self._xs, self.x,
+                                ws.addrs, ws.res_i32, ws.res_f64, self.out)
+
+    def read_out(self, out: np.ndarray) -> None:
+        """status, iterations and solve_time_s from a solve's ``out`` (:data:`DAQP_OUT_CODE` ...)."""
+        self.status = daqp_status(out)
+        self.iterations = int(out[DAQP_OUT_ITER])
+        self.solve_time_s = float(out[DAQP_OUT_SOLVE_TIME])
 
 
 class OsqpBackend(QPBackend):
