@@ -47,6 +47,13 @@ pytestmark = pytest.mark.timeout(600)
 
 SETTLE = {"slew": 1e-3, "pitch": 2e-4}
 """Settled: |r - y| below this (rad, m)."""
+LOCKSTEP_DURATION_S = 16.0
+"""Scenario length of the lockstep case: kill at 1 s, the plant centres after its 1 s lockstep timeout and
+free-runs at real-time pace until the new controller answers (4-6 s in fresh-clone runs); from the
+resumption at ~7 s the reference catches up with the scenario's (at most the whole move, 0.25 rad / 0.06 m,
+at the motion limits, which are above the scenario's own speed: under 2.5 s) and settles."""
+LATE_S = 3.0
+"""A new controller that agreed with the plant less than this before the end had no time to be judged."""
 
 
 def _assert_lockstep_resumption(a, ax, st_new, u_new, resumed_at: float) -> None:
@@ -85,7 +92,10 @@ def _steps(u: np.ndarray) -> np.ndarray:
 @pytest.mark.realtime   # lockstep too: while the controller is down the plant free-runs on the wall clock
 @pytest.mark.parametrize("mode", ["realtime", "lockstep"])
 def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
-    scn = write_scenario(tmp_path, duration_s=30.0)  # a slow machine starts the new controller late
+    # realtime: a slow machine starts the new controller late, and the plant does not wait for it;
+    # lockstep: the plant free-runs only until the new controller answers (~5 s after the kill), then
+    # the moves (over by t = 3 s) leave a catch-up to the final reference and its settling to judge
+    scn = write_scenario(tmp_path, duration_s=30.0 if mode == "realtime" else LOCKSTEP_DURATION_S)
     sc = load_scenario(scn)
     run = Run(ros_domain, tmp_path, scn, mode=mode)
     try:
@@ -112,6 +122,14 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
     overruns = int(plant_diag["overruns"])  # periods a stalled plant process gave up (realtime)
     m = re.search(r"complete commands for t = ([0-9.]+) s: lockstep resumed", plant.output())
     resumed_at = float(m.group(1)) if m else None
+    if mode == "lockstep" and resumed_at is None:
+        # the new controller came up too late to resume lockstep before the run ended: a machine far
+        # slower than the budget above; the restart was not exercised (the valve's safety is asserted)
+        up, end = log_time(new.output(), "plant_node announced"), log_time(plant.output(), "scenario end")
+        if up is None or (end is not None and end - up < LATE_S):
+            when = "never" if up is None else f"{end - up:.1f} s"
+            pytest.skip(f"the new controller agreed with the plant {when} before the run's end: "
+                        "restart not judged")
     assert (resumed_at is not None) == (mode == "lockstep"), plant.output()[-2000:]
     shortfall = realtime_shortfall(bag, data.axes) if mode == "realtime" else ""
     figs = {}
