@@ -20,7 +20,9 @@ else
   # The whole suite in two phases (README "Tests"): everything that does not run on the wall clock
   # on two workers (a test file stays on one worker, so module fixtures run once; each test leases
   # its own ROS domain), then the realtime tests alone, so their loops get the machine to themselves.
-  python -m pytest test -n 2 --dist loadfile -m "not realtime"
+  # (--no-loadscope-reorder: hand the files out in collection order, slow ones first (conftest SLOW_FIRST);
+  # xdist's default reorders them by test count, which put the slow few-test files last)
+  python -m pytest test -n 2 --dist loadfile --no-loadscope-reorder -m "not realtime"
   rc=$?
   python -m pytest test -m realtime
   rc2=$?

@@ -41,8 +41,9 @@ def pytest_configure(config):
 
 
 SLOW_FIRST = True
-"""Run the files with a slow test first: pytest-xdist hands out files in collection order, so a long
-file started last would leave the other worker idle at the end (./test.sh)."""
+"""Run the files with a slow test first: with ``--no-loadscope-reorder`` (./test.sh) pytest-xdist hands
+out files in collection order, so a long file started last would leave the other worker idle at the end.
+(Without that option xdist reorders the files by their number of tests, and this order is lost.)"""
 
 
 def pytest_collection_modifyitems(config, items):
