@@ -109,7 +109,14 @@ activate() {
   case ":${AMENT_PREFIX_PATH:-}:" in *":$VENV:"*) ;; *) export AMENT_PREFIX_PATH="${AMENT_PREFIX_PATH:+$AMENT_PREFIX_PATH:}$VENV";; esac
   export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
   export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
-  export NUMBA_CACHE_DIR="${NUMBA_CACHE_DIR:-$VENV/.numba_cache}"
+  # numba's cache of a kernel is keyed by its own file only: a kernel that calls one from another file
+  # would keep a stale copy of it. So the cache directory is keyed by all the kernel sources together.
+  # (a directory the user chose is kept; ours is re-keyed on every activation)
+  if [[ -z "${NUMBA_CACHE_DIR:-}" || "$NUMBA_CACHE_DIR" == "$VENV/.numba_cache"* ]]; then
+    local key
+    key=$(cat $(grep -l "@njit" "$ROOT"/ros2_ws/src/*/*/*.py | sort) </dev/null | sha1sum | cut -c1-12)
+    export NUMBA_CACHE_DIR="$VENV/.numba_cache/$key"
+  fi
 }
 
 # One bootstrap at a time per checkout (parallel shells/tests must not race colcon).

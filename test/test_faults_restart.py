@@ -47,13 +47,17 @@ pytestmark = pytest.mark.timeout(600)
 
 SETTLE = {"slew": 1e-3, "pitch": 2e-4}
 """Settled: |r - y| below this (rad, m)."""
-LOCKSTEP_DURATION_S = 16.0
+LOCKSTEP_DURATION_S = 20.0
 """Scenario length of the lockstep case: kill at 1 s, the plant centres after its 1 s lockstep timeout and
-free-runs at real-time pace until the new controller answers (4-6 s in fresh-clone runs); from the
-resumption at ~7 s the reference catches up with the scenario's (at most the whole move, 0.25 rad / 0.06 m,
+free-runs at real-time pace until the new controller answers (4-7 s in fresh-clone runs); from the
+resumption at ~7-9 s the reference catches up with the scenario's (at most the whole move, 0.25 rad / 0.06 m,
 at the motion limits, which are above the scenario's own speed: under 2.5 s) and settles."""
-LATE_S = 3.0
-"""A new controller that agreed with the plant less than this before the end had no time to be judged."""
+CATCHUP_S = 3.0
+"""Simulated time the catch-up (at most 2.5 s, above) and the 0.2 s settling need after lockstep resumes."""
+START_BUDGET_S = 12.0
+"""Start-up of the new controller (kill to its first log line) the lockstep case is judged within: the
+free run lasts about the 1 s timeout plus the start-up plus ~1 s to agree, and 1 + 1 + 12 + 1 + 3 < 20.
+(Measured: 4-7 s in the serial phase of fresh-clone runs, 17 s beside a two-worker test run.)"""
 
 
 def _assert_lockstep_resumption(a, ax, st_new, u_new, resumed_at: float) -> None:
@@ -122,14 +126,15 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
     overruns = int(plant_diag["overruns"])  # periods a stalled plant process gave up (realtime)
     m = re.search(r"complete commands for t = ([0-9.]+) s: lockstep resumed", plant.output())
     resumed_at = float(m.group(1)) if m else None
-    if mode == "lockstep" and resumed_at is None:
-        # the new controller came up too late to resume lockstep before the run ended: a machine far
-        # slower than the budget above; the restart was not exercised (the valve's safety is asserted)
-        up, end = log_time(new.output(), "plant_node announced"), log_time(plant.output(), "scenario end")
-        if up is None or (end is not None and end - up < LATE_S):
-            when = "never" if up is None else f"{end - up:.1f} s"
-            pytest.skip(f"the new controller agreed with the plant {when} before the run's end: "
-                        "restart not judged")
+    up = log_time(new.output())              # the new process's first log line (after its imports)
+    start_s = None if up is None else up - t_restart * 1e-9
+    if (mode == "lockstep" and start_s is not None and start_s > START_BUDGET_S
+            and (resumed_at is None or resumed_at > LOCKSTEP_DURATION_S - CATCHUP_S)):
+        # a start-up far slower than the budget the scenario leaves: lockstep resumed too late (or not
+        # at all) for the catch-up to be judged; reported with the figure, not failed
+        pytest.skip(f"the new controller logged its first line {start_s:.1f} s after the kill (budget "
+                    f"{START_BUDGET_S:g} s), lockstep resumed at {resumed_at} s of {LOCKSTEP_DURATION_S:g}: "
+                    "restart not judged")
     assert (resumed_at is not None) == (mode == "lockstep"), plant.output()[-2000:]
     shortfall = realtime_shortfall(bag, data.axes) if mode == "realtime" else ""
     figs = {}
@@ -202,8 +207,9 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         # catch-up to the scenario was 5e-5 m short on pitch when the run ended)
         assert shortfall or r_new[-1] == pytest.approx(r_end, abs=1e-9), (a, r_new[-1], r_end)
         e = np.abs(ax.r - ax.y)
-        i_settle = next((i for i in range(first_k, e.size) if np.all(e[i:i + 200][np.isfinite(e[i:i + 200])]
-                                                                       < SETTLE[a])), None)
+        win = 200                               # 0.2 s, whole windows only (not the run's last few samples)
+        i_settle = next((i for i in range(first_k, e.size - win + 1)
+                         if np.all(e[i:i + win][np.isfinite(e[i:i + win])] < SETTLE[a])), None)
         last = e[ax.t >= ax.t[-1] - 0.5]
         settled_end = bool(np.percentile(last[np.isfinite(last)], 90) < SETTLE[a])
         if mode == "lockstep":  # simulated time: no scheduler in the loop
@@ -217,6 +223,7 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
                    "max_applied_step_mA": float(d_applied.max() * 1e3), "applied_steps_over_du_max": big,
                    "peak_current_after_mA": float(np.max(np.abs(u_new)) * 1e3),
                    "settle_time_s": round(float(ax.t[i_settle] - t_first), 3) if i_settle else None,
+                   "new_controller_start_s": None if start_s is None else round(start_s, 1),
                    "final_abs_error": float(e[-1]), "settled_at_end": settled_end}
     record_figure(f"controller_restart_{mode}", f"controller_node restarted mid-run ({mode})",
                   "new controller starts from the measured position with u = 0, ramps at <= 5 mA/period "

@@ -17,7 +17,7 @@ from drillarm_control import kernels as K
 from drillarm_control.configs import config_from_parameters, flatten_axis, load_config, make_controller
 from drillarm_control.ltv_mpc import _SLACK_SCALE, LTVMPC, MPCParams
 from drillarm_control.model import build_model
-from drillarm_control.qp_backends import SOLVERS, DaqpBackend, OsqpBackend, scatter_dense
+from drillarm_control.qp_backends import DAQP_OUT_FLAG, SOLVERS, DaqpBackend, OsqpBackend, scatter_dense
 from drillarm_sim.simulate import simulate
 
 TS = 1e-3
@@ -246,7 +246,7 @@ def test_daqp_c_api_equals_the_daqp_python_model_bit_for_bit(config, scenario, a
             model.update(H=ref.h, f=ref.f, A=ref.ag, bupper=ref.bu, blower=ref.bl, sense=ref.sense)
         x, _fval, flag, info = model.solve()
         assert ok == (flag == 1)
-        assert (dq.iterations, dq.solve_time_s >= 0.0) == (info["iterations"], True)
+        assert (int(dq.out[DAQP_OUT_FLAG]), dq.iterations) == (flag, info["iterations"])
         assert np.array_equal(dq._xs, x), (dq._xs, x)
         iters.append(info["iterations"])
     assert max(iters) > 1          # not only trivial QPs: some needed constraints added
@@ -280,18 +280,34 @@ def test_compiled_period_equals_the_stepwise_period(config, scenario, axis):
     assert runs["compiled"] == runs["stepwise"]
 
 
-def test_daqp_workspace_layout_is_checked():
-    """A workspace whose sizes read back wrong (another DAQP's struct layout) is refused, not used."""
+def test_daqp_struct_layouts_read_what_daqp_model_reads():
+    """The declared structs (daqp_c) against the wheel's own Cython view of them: every settings field
+    read through our DAQPSettings equals daqp.Model's, and DAQPResult's exitflag, iterations and fval
+    read through our struct equal what Model returns for the same QP. A workspace whose sizes read back
+    wrong is refused."""
+    import daqp
     from drillarm_control import daqp_c
 
     pr = MPCParams(Np=6, Nc=3)
     mpc = LTVMPC(build_model("slew"), pr, TS)
     be = mpc.backend
-    x = np.zeros(3)
-    mpc.solve(x, 0.0, 0.0, 3.5e6, 3.5e6, np.zeros(pr.Np), np.full(pr.Np + 1, 0.01))
+    mpc.solve(np.zeros(3), 0.0, 0.0, 3.5e6, 3.5e6, np.zeros(pr.Np), np.full(pr.Np + 1, 0.01))
     ws = be._ws
     assert ws.ready and mpc.last_info["qp_status"] == "solved"
-    ws.check_layout()                                     # the pinned wheel: sizes read back as written
+    model = daqp.Model()
+    model.settings = be._settings()
+    want = model.settings
+    ours = ws._work.settings.contents
+    assert {k: getattr(ours, k) for k in want} == want
+    # the same QP through Model: flag, iterations and objective as our Result struct holds them
+    assert model.setup(be.h, be.f, be.ag, be.bu, be.bl, np.zeros_like(be.sense))[0] >= 0
+    x, fval, flag, info = model.solve()
+    be.sense[:] = 0                                       # cold, as every period (the LDP is this QP's)
+    assert ws.update() >= 0
+    res = ws.solve()
+    assert (res.exitflag, res.iter, res.fval) == (flag, info["iterations"], fval)
+    assert np.array_equal(be._xs, x)
+    ws.check_layout()
     ws.m += 1                                             # what a different struct layout would read
     with pytest.raises(RuntimeError, match="layout mismatch"):
         ws.check_layout()

@@ -54,7 +54,8 @@ class StepDiagnostics:
     qp_solve_time_s: float = 0.0
     """The QP solver's own solve time, s."""
     qp_run_time_s: float = 0.0
-    """The QP backend's whole call, s."""
+    """The QP backend's whole call, s (MPC with DAQP after its first period: the compiled period,
+    QP build and plan included)."""
     iterations: int = 0
     u_effective_A: float = 0.0
     """The current the valve gives after its dead zone (model units), A."""

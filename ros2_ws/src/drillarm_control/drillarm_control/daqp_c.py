@@ -15,22 +15,27 @@ functions are called here directly, in the same order and with the same argument
 The problem struct points at the caller's numpy arrays (H, f, A, bounds, sense), so an update is
 the caller refilling those arrays in place: nothing is copied or allocated per period, and the
 solution lands in the caller's ``x``. Same C code on the same numbers: the solutions are those of
-``daqp.Model`` bit for bit (test_qp_backends).
+``daqp.Model`` bit for bit (test_qp_build).
 
 The struct layouts below are DAQP 0.11's (``csrc/include/types.h``, ``api.h``; the version is
-pinned in requirements.txt). ``Workspace.check_layout`` reads the sizes back that
-``setup_daqp_main`` wrote, and refuses a wheel whose layout differs, rather than corrupting memory.
+pinned in requirements.txt). Another daqp version is refused at import (:data:`DAQP_VERSION`),
+before any struct is handed to it; the workspace struct lives in a buffer larger than declared, and
+after set-up ``Workspace.check_layout`` reads back what ``setup_daqp_main`` wrote (sizes, the problem
+and settings pointers).
 """
 from __future__ import annotations
 
 import ctypes
+import importlib.metadata
 from ctypes import POINTER, c_double, c_int, c_void_p
 
 import llvmlite.binding as llb
 import numpy as np
-from numba import types
 
 _P = c_void_p
+
+DAQP_VERSION = "0.11.0"
+"""The daqp wheel whose struct layouts are declared here (requirements.txt pins it)."""
 
 # DAQP_UPDATE_* (constants.h): everything but the hierarchy, as Model.update with every array and sense
 UPDATE_RINV, UPDATE_M, UPDATE_V, UPDATE_D, UPDATE_SENSE = 1, 2, 4, 8, 16
@@ -86,6 +91,10 @@ def library() -> ctypes.CDLL:
     """The C library inside the ``daqp`` extension module, with the prototypes used here."""
     global _LIB
     if _LIB is None:
+        found = importlib.metadata.version("daqp")
+        if found != DAQP_VERSION:
+            raise ImportError(f"drillarm_control.daqp_c declares the C structs of daqp {DAQP_VERSION}, "
+                              f"found daqp {found}: install the pinned version (requirements.txt)")
         import daqp
         lib = ctypes.CDLL(daqp.__file__)
         lib.allocate_daqp_settings.argtypes = [_P]
@@ -105,11 +114,10 @@ def library() -> ctypes.CDLL:
 
 
 def _register_symbols() -> None:
-    """Make the two per-period C functions callable from numba-compiled code by name.
-
-    The compiled code references the symbols, not an address, so numba's on-disk cache stays
-    valid across processes (each process registers the addresses of its own load of the library).
-    """
+    """Make the two per-period C functions callable from numba-compiled code by name (their
+    ``types.ExternalFunction`` declarations are in the module of the kernel that calls them,
+    qp_backends). The compiled code references the symbols, not an address, so numba's on-disk
+    cache stays valid across processes (each process registers the addresses of its own load)."""
     lib = library()
     for name in ("daqp_update_ldp", "daqp_solve"):
         llb.add_symbol(name, ctypes.cast(getattr(lib, name), c_void_p).value)
@@ -117,16 +125,10 @@ def _register_symbols() -> None:
 
 _register_symbols()
 
-# pointers passed as intp: the same register class and width as a pointer on the 64-bit ABIs
-update_ldp_c = types.ExternalFunction("daqp_update_ldp", types.int32(types.int32, types.intp, types.intp))
-"""numba: ``int daqp_update_ldp(int mask, DAQPWorkspace* work, DAQPProblem* qp)``."""
-solve_c = types.ExternalFunction("daqp_solve", types.void(types.intp, types.intp))
-"""numba: ``void daqp_solve(DAQPResult* res, DAQPWorkspace* work)``."""
-
-RES_EXITFLAG = Result.exitflag.offset // 4
-"""Index of DAQPResult.exitflag in the result struct read as int32."""
-RES_ITER = Result.iter.offset // 4
-RES_SOLVE_TIME = Result.solve_time.offset // 8
+RES_EXITFLAG_I32 = Result.exitflag.offset // 4
+"""Index of DAQPResult.exitflag (and the next one, .iter) in the result struct read as int32."""
+RES_ITER_I32 = Result.iter.offset // 4
+RES_SOLVE_TIME_F64 = Result.solve_time.offset // 8
 """Index of DAQPResult.solve_time in the result struct read as float64."""
 
 
@@ -152,10 +154,17 @@ class Workspace:
         self._arrays = (h, f, a, bu, bl, sense, x)       # kept alive: the structs point into them
         self._lib = library()
         self.n, self.m, self.ms = n, m, ms
+        if (h.shape != (n, n) or f.shape != (n,) or a.ndim != 2 or a.shape[1] != n or bl.shape != (m,)
+                or sense.shape != (m,) or x.shape != (n,) or ms < 0):
+            raise ValueError(f"DAQP arrays of inconsistent shapes: H {h.shape}, f {f.shape}, A {a.shape}, "
+                             f"bupper {bu.shape}, blower {bl.shape}, sense {sense.shape}, x {x.shape}")
         self._lam = np.zeros(m)
         self._qp = Problem(n, m, ms, _addr(h), _addr(f), _addr(a), _addr(bu), _addr(bl), _addr(sense),
                            None, 0, 0)
-        self._work = _Workspace()                         # zeroed, like Model's calloc
+        # zeroed like Model's calloc, in a buffer 4x the declared struct: a layout that is larger than
+        # declared (a different DAQP build) cannot write beyond it before check_layout refuses it
+        self._work_buf = (ctypes.c_char * (4 * ctypes.sizeof(_Workspace)))()
+        self._work = _Workspace.from_buffer(self._work_buf)
         self._res = Result(_addr(x), _addr(self._lam), 0.0, 0.0, 0, 0, 0, 0.0, 0.0)
         self._settings = settings
         self._p_qp = ctypes.addressof(self._qp)
@@ -164,13 +173,11 @@ class Workspace:
         self._ready = False
         self._update = self._lib.daqp_update_ldp
         self._solve = self._lib.daqp_solve
-        self.addrs = np.array([self._p_work, self._p_qp, self._p_res], dtype=np.intp)
-        """Addresses for compiled callers: workspace, problem, result."""
-        self.res_i32 = np.ctypeslib.as_array((ctypes.c_int32 * (ctypes.sizeof(Result) // 4)).from_address(
-            self._p_res))
-        self.res_f64 = np.ctypeslib.as_array((ctypes.c_double * (ctypes.sizeof(Result) // 8)).from_address(
-            self._p_res))
-        """The result struct as int32 / float64 arrays (views: :data:`RES_EXITFLAG`, ...)."""
+        self.p_work, self.p_qp, self.p_res = self._p_work, self._p_qp, self._p_res
+        """Addresses of the workspace, problem and result structs (for compiled callers)."""
+        self.res_i32 = np.frombuffer(self._res, dtype=np.int32)
+        self.res_f64 = np.frombuffer(self._res, dtype=np.float64)
+        """The result struct as int32 / float64 arrays (views that keep it alive)."""
 
     def _apply_settings(self) -> None:
         s = self._work.settings.contents
@@ -182,22 +189,30 @@ class Workspace:
     def check_layout(self) -> None:
         """Refuse a DAQP whose workspace layout is not the one declared here (after setup)."""
         w = self._work
-        if (w.n, w.m, w.ms) != (self.n, self.m, self.ms) or w.qp != self._p_qp:
+        if (w.n, w.m, w.ms) != (self.n, self.m, self.ms) or w.qp != self._p_qp or not w.settings:
             raise RuntimeError(f"DAQP workspace layout mismatch (read n, m, ms = {w.n}, {w.m}, {w.ms}; "
                                f"expected {self.n}, {self.m}, {self.ms}): not the pinned daqp 0.11")
 
     def setup(self) -> int:
         """Set up the LDP from the arrays' current numbers; DAQP's flag (< 0: failed)."""
         lib = self._lib
+        self.close()                                      # a second set-up must not leak the first
         lib.allocate_daqp_settings(self._p_work)
+        if not self._work.settings:
+            raise MemoryError("DAQP could not allocate its settings")
         self._apply_settings()
         t = c_double(0.0)
         flag = lib.setup_daqp_main(self._p_qp, self._p_work, ctypes.byref(t), 0)
         if flag < 0:
-            # setup_daqp_main frees the settings on failure; the next setup allocates them again
+            # on failure setup_daqp_main drops the settings pointer (settings it did not allocate are
+            # not freed: 136 bytes, as with daqp.Model); the next set-up allocates them again
             return int(flag)
-        self.check_layout()
         self._ready = True
+        try:
+            self.check_layout()
+        except RuntimeError:
+            self.close()
+            raise
         return int(flag)
 
     @property

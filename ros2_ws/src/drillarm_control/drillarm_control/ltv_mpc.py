@@ -521,7 +521,9 @@ class LTVMPC:
         self.last_info = {"qp_status": "not_solved", "fallback": None, "osqp_solve_time_s": 0.0,
                           "osqp_run_time_s": 0.0, "osqp_wall_s": 0.0, "iterations": 0, "predicted_y1": 0.0}
         """Diagnostics of the last solve. The 'osqp_*' keys (names kept for the controller's
-        diagnostics) hold the selected backend's own solve time and its run time (update + solve)."""
+        diagnostics) hold the selected backend's own solve time and its run time: the backend's call
+        (update + solve) in the stepwise path, the whole compiled period (build, solve, plan) in the
+        compiled one; 'osqp_wall_s' is the whole period's call in both."""
         self.plan = np.zeros(params.Nc)
         """Last accepted plan dU in A."""
         self._ist = np.zeros(3, dtype=np.int64)
@@ -574,10 +576,11 @@ class LTVMPC:
         if self.qp_hook is None and type(be) is DaqpBackend and be._ws.ready:
             # the whole period in one compiled call (build, DAQP through its C API, plan)
             ws = be._ws
-            du = mpc_period(self.model.pv, self._cfg, x0, z4, u_prev, p1, p2, w_seq, ref, self._work,
+            du = mpc_period(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
+                            w_seq, ref, self._work,
                             self._n_fin, self._l_off, self.n_con, self._o_px, self._o_q, self._o_ax,
                             self._o_yfree, self._o_srsp, be.p_rows, be.p_ptr, be.a_rows, be.a_ptr,
-                            be.h, be.ag, be.f, be.bu, be.bl, be.sense, be._xs, be.x, ws.addrs, ws.res_i32,
+                            be.h, be.ag, be.f, be.bu, be.bl, be.sense, be._xs, be.x, be.addrs, ws.res_i32,
                             ws.res_f64, self.plan, self._ist, pr.du_max, pr.u_max, out)
             wall = time.perf_counter() - t0
             if out[OUT_INPUTS_OK] != 0.0:
@@ -588,14 +591,14 @@ class LTVMPC:
                 li["qp_status"], li["iterations"], li["osqp_solve_time_s"] = "invalid_qp", 0, 0.0
             li["osqp_run_time_s"] = wall
         else:
-            du = self._solve_stepwise(x0, z4, u_prev, p1, p2, w_seq, ref, t0)
+            du = self._solve_stepwise(x0, z4, u_prev, p1, p2, w_seq, ref)
             wall = time.perf_counter() - t0
         li["fallback"] = FALLBACKS[int(out[OUT_FALLBACK])]
         li["osqp_wall_s"] = wall
         li["predicted_y1"] = float(out[OUT_PREDICTED_Y1])
         return du
 
-    def _solve_stepwise(self, x0, z4, u_prev, p1, p2, w_seq, ref, t0: float) -> float:
+    def _solve_stepwise(self, x0, z4, u_prev, p1, p2, w_seq, ref) -> float:
         """The period in steps (the first DAQP solve sets its workspace up; OSQP; a ``qp_hook``)."""
         pr = self.params
         nc = pr.Nc

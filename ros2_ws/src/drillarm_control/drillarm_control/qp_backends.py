@@ -33,7 +33,7 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from numba import njit, types
 
 from . import daqp_c
 from . import kernels as K
@@ -101,6 +101,30 @@ def scatter_dense(p_rows, p_ptr, a_rows, a_ptr, px, ax, lv, uv, h, ag, bu, bl):
         bl[n + i] = l_r / nrm if l_r > -DAQP_INF else l_r
 
 
+# DAQP's per-period C functions (registered by name in daqp_c); pointers passed as intp: the same
+# register class and width as a pointer on the 64-bit ABIs. Declared here, in the module of the
+# kernel that calls them, like the slots below: numba's cache is keyed by this file's source.
+_daqp_update_ldp = types.ExternalFunction("daqp_update_ldp", types.int32(types.int32, types.intp, types.intp))
+"""``int daqp_update_ldp(int mask, DAQPWorkspace* work, DAQPProblem* qp)``."""
+_daqp_solve = types.ExternalFunction("daqp_solve", types.void(types.intp, types.intp))
+"""``void daqp_solve(DAQPResult* res, DAQPWorkspace* work)``."""
+
+ADDR_WORK, ADDR_QP, ADDR_RES, ADDR_MASK, ADDR_EXITFLAG, ADDR_ITER, ADDR_SOLVE_TIME = range(7)
+ADDR_SIZE = 7
+"""Slots of the ``addrs`` vector of :func:`daqp_solve_dense`, run-time values (:func:`daqp_addrs`):
+the workspace, problem and result addresses, the update mask, and the indices of DAQPResult.exitflag
+and .iter in the result read as int32 and of .solve_time read as float64."""
+
+
+def daqp_addrs(ws) -> np.ndarray:
+    """The ``addrs`` vector of a set-up :class:`daqp_c.Workspace`."""
+    a = np.zeros(ADDR_SIZE, dtype=np.intp)
+    a[ADDR_WORK], a[ADDR_QP], a[ADDR_RES], a[ADDR_MASK] = ws.p_work, ws.p_qp, ws.p_res, daqp_c.UPDATE_ALL
+    a[ADDR_EXITFLAG], a[ADDR_ITER], a[ADDR_SOLVE_TIME] = (daqp_c.RES_EXITFLAG_I32, daqp_c.RES_ITER_I32,
+                                                          daqp_c.RES_SOLVE_TIME_F64)
+    return a
+
+
 DAQP_SOLVED, DAQP_NOT_OPTIMAL, DAQP_NON_FINITE, DAQP_UPDATE_FAILED = 0, 1, 2, 3
 """Outcome codes of :func:`daqp_solve_dense` (the backend's ``status``: 'solved',
 'daqp_exitflag(flag)', 'non_finite', 'update_failed(flag)')."""
@@ -126,16 +150,16 @@ def daqp_solve_dense(p_rows, p_ptr, a_rows, a_ptr, px, q, ax, lv, uv, h, ag, f, 
         f[i] = q[i]
     for i in range(sense.size):
         sense[i] = 0                   # cold start (module docstring)
-    flag = daqp_c.update_ldp_c(np.int32(daqp_c.UPDATE_ALL), addrs[0], addrs[1])
+    flag = _daqp_update_ldp(np.int32(addrs[ADDR_MASK]), addrs[ADDR_WORK], addrs[ADDR_QP])
     if flag < 0:
         out[DAQP_OUT_CODE], out[DAQP_OUT_FLAG], out[DAQP_OUT_ITER], out[DAQP_OUT_SOLVE_TIME] = (
             DAQP_UPDATE_FAILED, flag, 0.0, 0.0)
         return False
-    daqp_c.solve_c(addrs[2], addrs[0])
-    flag = res_i32[daqp_c.RES_EXITFLAG]
+    _daqp_solve(addrs[ADDR_RES], addrs[ADDR_WORK])
+    flag = res_i32[addrs[ADDR_EXITFLAG]]
     out[DAQP_OUT_FLAG] = flag
-    out[DAQP_OUT_ITER] = res_i32[daqp_c.RES_ITER]
-    out[DAQP_OUT_SOLVE_TIME] = res_f64[daqp_c.RES_SOLVE_TIME]
+    out[DAQP_OUT_ITER] = res_i32[addrs[ADDR_ITER]]
+    out[DAQP_OUT_SOLVE_TIME] = res_f64[addrs[ADDR_SOLVE_TIME]]
     if flag != 1:
         out[DAQP_OUT_CODE] = DAQP_NOT_OPTIMAL
         return False
@@ -197,6 +221,8 @@ class DaqpBackend(QPBackend):
         self._xs = np.zeros(n)                  # DAQP writes its solution here; x keeps the last accepted one
         self._ws = Workspace(self.h, self.f, self.ag, self.bu, self.bl, self.sense, self._xs,
                              self._settings())
+        self.addrs = daqp_addrs(self._ws)
+        """The workspace as :func:`daqp_solve_dense` takes it (:data:`ADDR_WORK` ...)."""
         self.out = np.zeros(DAQP_OUT_SIZE)
         """The last solve's outcome (:data:`DAQP_OUT_CODE` ...)."""
 
@@ -238,7 +264,7 @@ class DaqpBackend(QPBackend):
         ws = self._ws
         return daqp_solve_dense(self.p_rows, self.p_ptr, self.a_rows, self.a_ptr, px, q, ax, lv, uv,
                                 self.h, self.ag, self.f, self.bu, self.bl, self.sense, self._xs, self.x,
-                                ws.addrs, ws.res_i32, ws.res_f64, self.out)
+                                self.addrs, ws.res_i32, ws.res_f64, self.out)
 
     def read_out(self, out: np.ndarray) -> None:
         """status, iterations and solve_time_s from a solve's ``out`` (:data:`DAQP_OUT_CODE` ...)."""
