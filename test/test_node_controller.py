@@ -52,9 +52,13 @@ def test_lockstep_over_dds_reproduces_simulate_exactly(start_node, graph, scenar
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": scenario, "duration_s": duration_s, "exit_at_end": True,
                         "wait_for_subscribers": 2, "lockstep_timeout_s": 30.0})
-    done = lambda: all(len(truth[a]) >= n and len(cmd[a]) >= n for a in axes)  # noqa: E731
+    # every stream compared below, complete: this process takes them from its reader queues in its own
+    # order, so one topic can lag the others when the plant ends (fresh-clone run: 1717 of 2000
+    # sensor samples taken when truth and commands were complete)
+    streams = (truth, cmd, sens, ref)
+    done = lambda: all(len(s[a]) >= n for s in streams for a in axes)  # noqa: E731
     assert graph.spin_until(lambda: done() and not plant.running(), 300, alive=[ctrl]), \
-        (plant.output(), {a: (len(truth[a]), len(cmd[a])) for a in axes})
+        (plant.output(), {a: [len(s[a]) for s in streams] for a in axes})
     assert plant.returncode == 0
     assert "controller losses 0" in plant.output()
 
