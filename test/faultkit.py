@@ -256,13 +256,14 @@ def realtime_shortfall(bag: Path, axes) -> str:
     return shortfall_of(last)
 
 
-def shortfall_of(last: Mapping[str, Mapping[str, str]]) -> str:
-    """The verdict of :func:`realtime_shortfall` from the controller's last diagnostics values per axis."""
+def shortfall_of(last: Mapping[str, Mapping[str, str]], max_share: float = MAX_MISS_SHARE) -> str:
+    """The verdict of :func:`realtime_shortfall` from the controller's last diagnostics values per axis
+    (``max_share``: the largest share of missed deadlines that still counts as running the loop)."""
     worst = []
     for a, v in last.items():
         seen = int(v.get("steps", 0)) + int(v.get("skipped_samples", 0))
         share = int(v.get("deadline_misses", 0)) / max(seen, 1)
-        if share > MAX_MISS_SHARE:
+        if share > max_share:
             worst.append(f"{a} {100 * share:.0f} % of {seen} samples")
     return ("the controller missed the deadline of " + ", ".join(worst) + ": this machine did not run the "
             "1 kHz loop in real time, tracking not judged (safety asserted)") if worst else ""
