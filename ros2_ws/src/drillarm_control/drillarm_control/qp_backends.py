@@ -156,6 +156,13 @@ def daqp_solve_dense(p_rows, p_ptr, a_rows, a_ptr, px, q, ax, lv, uv, h, ag, f, 
             DAQP_UPDATE_FAILED, flag, 0.0, 0.0)
         return False
     _daqp_solve(addrs[ADDR_RES], addrs[ADDR_WORK])
+    return daqp_accept(xs, x, addrs, res_i32, res_f64, out)
+
+
+@njit(cache=True)
+def daqp_accept(xs, x, addrs, res_i32, res_f64, out):
+    """The outcome of a DAQP solve from its result struct into ``out``; ``x`` takes the solution ``xs``
+    only when it is certified (exit flag 1) and finite. True for an accepted solution."""
     flag = res_i32[addrs[ADDR_EXITFLAG]]
     out[DAQP_OUT_FLAG] = flag
     out[DAQP_OUT_ITER] = res_i32[addrs[ADDR_ITER]]
@@ -163,10 +170,10 @@ def daqp_solve_dense(p_rows, p_ptr, a_rows, a_ptr, px, q, ax, lv, uv, h, ag, f, 
     if flag != 1:
         out[DAQP_OUT_CODE] = DAQP_NOT_OPTIMAL
         return False
-    if not K.all_finite(xs, n):
+    if not K.all_finite(xs, xs.size):
         out[DAQP_OUT_CODE] = DAQP_NON_FINITE
         return False
-    for i in range(n):
+    for i in range(xs.size):
         x[i] = xs[i]
     out[DAQP_OUT_CODE] = DAQP_SOLVED
     return True
@@ -244,15 +251,8 @@ class DaqpBackend(QPBackend):
                 self.status, self.iterations, self.solve_time_s = f"setup_failed({flag})", 0, 0.0
                 self.run_time_s = time.perf_counter() - t0
                 return False
-            res = ws.solve()
-            out = self.out
-            out[DAQP_OUT_FLAG], out[DAQP_OUT_ITER] = res.exitflag, res.iter
-            out[DAQP_OUT_SOLVE_TIME] = res.solve_time
-            ok = res.exitflag == 1 and K.all_finite(self._xs, self.n)
-            out[DAQP_OUT_CODE] = (DAQP_SOLVED if ok else DAQP_NOT_OPTIMAL if res.exitflag != 1
-                                  else DAQP_NON_FINITE)
-            if ok:
-                self.x[:] = self._xs
+            ws.solve()
+            ok = daqp_accept(self._xs, self.x, self.addrs, ws.res_i32, ws.res_f64, self.out)
         else:
             ok = self.solve_compiled(px, q, ax, lv, uv)
         self.run_time_s = time.perf_counter() - t0
