@@ -193,3 +193,46 @@ def test_stuck_reset_restarts_the_prediction_from_rest_with_the_buffered_command
         late.correct(0.31)
     late.assign_rest(np.array([0.31, 0.0, 0.0, 0.0]))
     assert late.z[0] > 0.31 and late.z[1] > 0.0          # the window's commands push it forward
+
+
+def test_prediction_on_the_pitch_grid_takes_each_step_at_its_own_stroke():
+    """Pitch: a1 depends on the stroke, so every period of the forward prediction (4.5-2) uses the
+    Ad, G of the cell its propagated state is in. Checked against the same propagation written out
+    here with numpy and ModelESO's own lookup, over a window that crosses many 1 mm cells; then a
+    non-finite estimate comes out as NaN (the step's finite check closes the valve), not a fault."""
+    from drillarm_control import kernels as K
+    model = build_model("pitch")
+    eso = ModelESO(model, 120.0, TS)
+    d, c = 12, 2
+    late = DelayCompensatedESO(eso, d, c)
+    late.reset(0.02)
+    pv, p1, p2 = model.pv, 9.0e6, 4.0e6
+    us, ws = [], []
+    cells = set()
+    for k in range(400):
+        y = 0.02 + 0.03 * (1.0 - math.cos(0.01 * k))          # 0.02 .. 0.08 m: tens of cells
+        z = late.correct_at(y, p1, p2)
+        if k == 0:     # before the first push_command the buffer holds ready drives (0), not commands
+            late.push_command(0.0, 0.1)
+            us.append(0.0)
+            ws.append(0.1)
+            continue
+        # the same prediction by hand: the past ESO's update with the oldest drive, then the others
+        n = d + c
+        u_win = (([0.0] * n) + us)[-n:]
+        w_win = (([0.0] * n) + ws)[-n:]
+        zp = eso.prior                                      # already advanced by correct_at
+        x = zp.copy()
+        for j in range(1, n):
+            kk = eso._index(x[0])
+            cells.add(kk)
+            drive = K.model_b(pv, x[0], p1, p2, u_win[j]) * u_win[j] + K.model_xi(pv, x[0], p1, p2) + w_win[j]
+            x = eso._ad[kk] @ x + eso._g[kk] * drive
+        assert np.allclose(z, x, rtol=1e-12, atol=1e-15), k
+        u = 2e-3 * math.sin(0.02 * k)
+        us.append(u)
+        ws.append(0.1)
+        late.push_command(u, 0.1)
+    assert len(cells) > 20
+    late.eso._zp[0] = math.nan                              # a broken prior
+    assert np.isnan(late.correct_at(0.05, p1, p2)[0])

@@ -26,11 +26,13 @@ it to predict the hydraulic force over the delay (SPEC 4.5, force law).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from drillarm_msgs_py import schema
 from drillarm_msgs_py.schema import setting
+from numba import njit
 
 from . import kernels as K
 from .eso import ModelESO, _predict
@@ -76,6 +78,43 @@ class DelayParams:
     def periods(self) -> int:
         """Periods the controller predicts over: n = d + c when compensating, else 0."""
         return self.measurement_periods + self.command_periods if self.compensate else 0
+
+
+@njit(cache=True)
+def _grid_index(y, grid0, grid_step, grid_n):
+    """:meth:`ModelESO._index` (round half to even, clamped); a non-finite y takes cell 0, so a
+    broken estimate propagates as NaN to the step's finite check instead of indexing out of range."""
+    if grid_n == 1 or not math.isfinite(y):
+        return 0
+    k = int(round((y - grid0) / grid_step))
+    return min(max(k, 0), grid_n - 1)
+
+
+@njit(cache=True)
+def _buffered_drive(pv, fresh, drives, us, ws, head, n, j, pos, p1, p2):
+    """Drive of buffered step j (0 = oldest) acting at position ``pos`` (4.5-3 when ``fresh``)."""
+    i = (head + j) % n
+    if not fresh:
+        return drives[i]
+    u = us[i]
+    return K.model_b(pv, pos, p1, p2, u) * u + K.model_xi(pv, pos, p1, p2) + ws[i]
+
+
+@njit(cache=True)
+def advance_delayed(pv, ad, g, grid0, grid_step, grid_n, k_eso, z_eso, zp_eso, fresh, drives, us, ws,
+                    head, n, p1, p2, x, tmp):
+    """Steps 1-2 of the module docstring in one compiled call: the past ESO's time update over
+    [t_(k-d), t_(k-d+1)] (its prior into ``zp_eso``), then the prediction (4.5-2) into ``x`` over the
+    n - 1 remaining buffered drives, each with Ad, G at the stroke of the propagated state."""
+    d0 = _buffered_drive(pv, fresh, drives, us, ws, head, n, 0, z_eso[0], p1, p2)
+    _predict(ad[k_eso], g[k_eso], z_eso, 1.0 * d0 + 0.0, zp_eso)   # ModelESO.predict(1, d0, 0)
+    for i in range(4):
+        x[i] = zp_eso[i]
+    for j in range(1, n):
+        k = _grid_index(x[0], grid0, grid_step, grid_n)
+        _predict(ad[k], g[k], x, _buffered_drive(pv, fresh, drives, us, ws, head, n, j, x[0], p1, p2), tmp)
+        for i in range(4):
+            x[i] = tmp[i]
 
 
 class DriveHistory:
@@ -177,28 +216,14 @@ class DelayCompensatedESO:
         self.eso.skip_correction()
         return self._advance(p1, p2)
 
-    def _drive(self, j: int, pos: float, p1: float, p2: float) -> float:
-        """Drive of buffered step j (0 = oldest) acting at position ``pos``."""
-        h = self.drives
-        i = (h._head + j) % h.n
-        if not self._fresh:
-            return float(h._v[i])
-        u = float(self._u._v[i])
-        pv = self._pv
-        return K.model_b(pv, pos, p1, p2, u) * u + K.model_xi(pv, pos, p1, p2) + float(self._w._v[i])
-
     def _advance(self, p1: float = 0.0, p2: float = 0.0) -> np.ndarray:
-        # time update of the past ESO with the drive that acted over [t_(k-d), t_(k-d+1)]
+        # time update of the past ESO with the drive that acted over [t_(k-d), t_(k-d+1)], then the
+        # prediction over the other buffered drives (advance_delayed)
         eso = self.eso
-        eso.predict(1.0, self._drive(0, float(eso.z[0]), p1, p2), 0.0)
-        x = self._z
-        x[:] = eso._zp
-        tmp = self._tmp
-        for j in range(1, self.n):
-            k = eso._index(x[0])
-            _predict(eso._ad[k], eso._g[k], x, self._drive(j, float(x[0]), p1, p2), tmp)
-            x[:] = tmp
-        return x
+        advance_delayed(self._pv, eso._ad, eso._g, float(eso.grid[0]), eso.grid_step, eso.grid.size, eso._k,
+                        eso.z, eso._zp, self._fresh, self.drives._v, self._u._v, self._w._v,
+                        self.drives._head, self.n, float(p1), float(p2), self._z, self._tmp)
+        return self._z
 
     def push_command(self, u_eff: float, w_other: float) -> None:
         """Pressure-aware time update: the command of t_k (effective current u_eff, A) and the

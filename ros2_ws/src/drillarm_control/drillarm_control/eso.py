@@ -137,7 +137,9 @@ class ModelESO:
         self._k = 0
 
     def _index(self, y: float) -> int:
-        if self.grid.size == 1:
+        """Grid cell of stroke y (round half to even, clamped); a non-finite y takes cell 0, so a
+        broken estimate reaches the controller's finite check as NaN rather than raising here."""
+        if self.grid.size == 1 or not math.isfinite(y):
             return 0
         k = int(round((y - self.grid[0]) / self.grid_step))
         return min(max(k, 0), self.grid.size - 1)
