@@ -31,6 +31,7 @@ from faultkit import (
     MID_MOVE_S,
     first_at_rest,
     load,
+    log_time,
     raw_series,
     record_figure,
     write_scenario,
@@ -41,6 +42,9 @@ pytestmark = [pytest.mark.timeout(600), pytest.mark.graph]
 
 WATCHDOG_S = 0.05          # plant default watchdog_timeout_s (realtime)
 LOCKSTEP_TIMEOUT_S = 1.0   # plant default lockstep_timeout_s
+GRACE_S = 8.0
+"""Lockstep kill: how long the launcher keeps plant and recorder after the death beyond the plant's
+lockstep timeout, s (the launcher's default is 2 s; the plant must have logged the loss within it)."""
 V_REST = {"slew": 2e-3, "pitch": 5e-4}
 """At rest: |v| below this (rad/s, m/s) for 0.1 s; well below the 0.19 rad/s / 0.045 m/s of the move
 (a centred valve still leaks a slow creep under load)."""
@@ -170,9 +174,11 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
 
     scn = write_scenario(tmp_path, duration_s=6.0)
     out = tmp_path / "runs"
-    # a SIGKILL of one node needs one process per node (the lockstep default is composed)
+    # a SIGKILL of one node needs one process per node (the lockstep default is composed); a grace of
+    # GRACE_S: fresh-clone run A's plant had not logged the loss 3 s after the kill (the default grace,
+    # 2 s after the 1 s timeout) on a loaded machine, and the launcher stopped it first
     spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="lockstep", out_dir=out,
-                   progress=False, layout="processes")
+                   progress=False, layout="processes", grace_s=GRACE_S)
     plant_log = out / "logs" / spec.bag_name / "plant_node.log"
     killed: dict[str, float] = {}
 
@@ -182,7 +188,7 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
             if plant_log.exists() and "sim_time=1.000" in plant_log.read_text():
                 time.sleep(0.4)  # ~1.5 s of scenario time at lockstep speed
                 ctrl = _controller_child(os.getpid(), 10)
-                killed["t"] = time.monotonic()
+                killed["t"], killed["t_wall"] = time.monotonic(), time.time()
                 os.kill(ctrl.pid, signal.SIGKILL)
                 return
             time.sleep(0.01)
@@ -201,12 +207,15 @@ def test_lockstep_controller_killed_run_graph(tmp_path, monkeypatch):
     _check_bag_finalised(bag)
     plant_text = plant_log.read_text()
     assert "controller lost, valves centred (0 A), free run" in plant_text, plant_text[-3000:]
+    lost_at = log_time(plant_text, "no command for t = ")   # the plant's loss line
+    lost_after_s = None if lost_at is None else round(lost_at - killed["t_wall"], 3)
     figs = _stopping(bag, 0, "lockstep")
     for a, f in figs.items():
         assert f["valve_centred_after_s"] <= 0.002, (a, f)  # centred from the first unanswered sample on
     record_figure("controller_killed_lockstep", "controller_node SIGKILL mid-move (lockstep)",
                   "plant waits lockstep_timeout_s (1 s wall, sim time frozen), then centres the valves "
-                  "and free-runs; run_graph raises LaunchError after the grace period (2 s after the "
-                  "lockstep timeout); bag finalised",
+                  f"and free-runs; run_graph raises LaunchError after the grace period ({GRACE_S:g} s after "
+                  "the lockstep timeout); bag finalised",
                   {"axes": figs, "lockstep_timeout_s": LOCKSTEP_TIMEOUT_S,
+                   "plant_lost_after_kill_s": lost_after_s,
                    "launcher_done_after_kill_s": round(t_end - killed["t"], 3)})
