@@ -79,6 +79,16 @@ def ros_workspace():
                     "`source scripts/bootstrap.sh` (or through ./test.sh)")
 
 
+@pytest.fixture(scope="session")
+def shared_sim(tmp_path_factory):
+    """``shared_sim(scenario, config, axes=..., duration_s=...)``: an offline run by names, made once per
+    session and shared by every file and worker that asks for it (simcache.py)."""
+    from simcache import shared_root, shared_simulate
+
+    root = shared_root(tmp_path_factory)
+    return lambda scenario, config, **kw: shared_simulate(root, scenario, config, **kw)
+
+
 @pytest.fixture
 def ros_domain(ros_workspace):
     with rosgraph.lease_domain() as lease:

@@ -1,6 +1,6 @@
 """The paper's claims on this plant, with the shipped configurations (SPEC 7; issue acceptance).
 
-Each 40 s validation run (paper_slew, paper_pitch) is simulated once per module and shared.
+Each 40 s validation run (paper_slew, paper_pitch) is simulated once per session and shared (simcache.py).
 Names (configs/*.yaml): pltv_mpc = the PSO-tuned ESO + LTV-MPC + friction compensation,
 pltv_mpc_paper = the paper's optimum weights, ltv_mpc = untuned (centre of the SPEC 4.3 box),
 pltv_mpc_nofric = pltv_mpc with the friction model off, pid / adrc = the paper's gains,
@@ -13,7 +13,6 @@ from __future__ import annotations
 import pytest
 from drillarm_control.configs import load_config
 from drillarm_sim.objective import TUNING_CASES, TUNING_SCENARIO, make_objective, with_params
-from drillarm_sim.simulate import simulate
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.slow,
               pytest.mark.filterwarnings("ignore::PendingDeprecationWarning")]
@@ -27,9 +26,9 @@ BASELINES = ("pid", "adrc", "pid_tuned", "adrc_tuned")
 
 
 @pytest.fixture(scope="module")
-def runs():
-    """(config, axis) -> AxisTrace of the axis's 40 s scenario."""
-    return {(cfg, axis): simulate(sc, cfg, axes=(axis,)).axes[axis]
+def runs(shared_sim):
+    """(config, axis) -> AxisTrace of the axis's 40 s scenario (shared with test_control_closed_loop)."""
+    return {(cfg, axis): shared_sim(sc, cfg, axes=(axis,)).axes[axis]
             for axis, sc in SCENARIO.items() for cfg in CONFIGS}
 
 

@@ -24,11 +24,12 @@ U_MAX, DU_MAX = 0.020, 0.005
 
 
 @pytest.fixture(scope="module")
-def runs():
+def runs(shared_sim):
+    # the 40 s runs of test_claims (made once per session, simcache.py)
     out = {}
     for cfg in ("pltv_mpc", "pltv_mpc_nofric"):
         for sc in ("paper_slew", "paper_pitch"):
-            out[(cfg, sc)] = simulate(sc, cfg)
+            out[(cfg, sc)] = shared_sim(sc, cfg)
     return out
 
 
@@ -39,9 +40,9 @@ def bolt():
 
 
 @pytest.fixture(scope="module")
-def baselines():
-    # the baselines are cheap (no QP): full 40 s runs
-    return {(cfg, sc): simulate(sc, cfg)
+def baselines(shared_sim):
+    # the baselines are cheap (no QP): full 40 s runs, shared with test_claims
+    return {(cfg, sc): shared_sim(sc, cfg)
             for cfg in ("pid", "adrc") for sc in ("paper_slew", "paper_pitch")}
 
 
