@@ -119,13 +119,23 @@ activate() {
   fi
 }
 
+ensure_kernels() {
+  # Compile the numba kernels once into the keyed cache (scripts/warm_kernels.py says why); a
+  # directory the user chose is theirs to fill.
+  [[ "$NUMBA_CACHE_DIR" == "$VENV/.numba_cache"* && ! -f "$NUMBA_CACHE_DIR/.warm" ]] || return 0
+  say "compiling the numba kernels (once per change of a kernel source, ~1 min)"
+  python "$ROOT/scripts/warm_kernels.py" >&2 || { say "ERROR: compiling the kernels failed"; exit 4; }
+  mkdir -p "$NUMBA_CACHE_DIR" && touch "$NUMBA_CACHE_DIR/.warm"
+}
+
 # One bootstrap at a time per checkout (parallel shells/tests must not race colcon).
 exec {_drillarm_lock_fd}>"$ROOT/.bootstrap.lock"
 flock "$_drillarm_lock_fd"
 ensure_venv
 ensure_build
+activate
+ensure_kernels
 flock -u "$_drillarm_lock_fd"
 exec {_drillarm_lock_fd}>&-
-activate
 eval "$_drillarm_saved_opts"
 unset _drillarm_saved_opts
