@@ -15,6 +15,7 @@ tolerance, judged here again on the true position with the sensor's resolution a
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -185,7 +186,22 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
         # settling and the messages, then the run is judged (a machine that cannot run the loop is skipped)
         prev_goal = goals[i - 1] if i else {a: cv.named_vector_values(truth[a][-1])["position"] for a in axes}
         t_move = max(1.875 * abs(hole[a] - prev_goal[a]) / default_motion(a).max_velocity for a in axes)
-        if not graph.spin_until(arrived, 300 if mode == "lockstep" else 3 * t_move + 15, alive=[ctrl, plant]):
+        # (realtime, a machine that does not run the loop: once the planned move and 5 s of settling are
+        # over, a shortfall ends the wait; the goal is not judged then, only the safety below)
+        t_wait0, checked = time.monotonic(), [0.0]
+
+        def arrived_or_short(i=i, n_status=n_status, t_move=t_move, t_wait0=t_wait0, checked=checked):
+            if arrived(i, n_status):
+                return True
+            now = time.monotonic()
+            if mode != "realtime" or now - t_wait0 < t_move + 5.0 or now - checked[0] < 1.0:
+                return False
+            checked[0] = now
+            return bool(_shortfall(diag, axes, ctrl.output()))
+
+        wait_s = 300 if mode == "lockstep" else 3 * t_move + 15
+        graph.spin_until(arrived_or_short, wait_s, alive=[ctrl, plant])
+        if not arrived(i, n_status):
             short = _shortfall(diag, axes, ctrl.output()) if mode == "realtime" else ""
             for a in axes:   # safety whatever the machine: no runaway off the path to the hole
                 y = cv.named_vector_values(truth[a][-1])["position"]
