@@ -8,8 +8,9 @@ exclusive file lock per run, so a worker that asks for a run in progress waits f
 making it twice. The root lives as long as the session's base temp (pytest clears it), so a
 result never outlives the code that made it.
 
-Only runs named by strings are shared (scenario and configuration names, as shipped); anything else
-goes straight to :func:`simulate`.
+Runs are keyed by names only (a shipped scenario and configuration, the axes and the duration), so
+only such runs may come through here; a test with its own scenario file or configuration object calls
+:func:`simulate` itself.
 """
 from __future__ import annotations
 
