@@ -264,9 +264,12 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
                       {**scenario_controller_params("paper_slew"), "controller": "pltv_mpc",
                        "trajectory.max_age_s": 0.5})   # the machine's default, not a scenario replay's
     assert graph.wait_for_publishers([topics.valve_current(a)], 1, 180, alive=[ctrl]), ctrl.output()
-    duration = 7.0
+    # The plant runs until the disabled stop has been judged, then it is stopped (below): the operator's
+    # actions go over DDS and a service on the wall clock while lockstep runs on, so the sample at which
+    # each one takes effect is read from the run, not assumed (a loaded machine answered the disable
+    # 1.5 s of simulated time late, after a 7 s run had ended: fresh-clone run of 2e91739).
     plant = start_node("drillarm_plant", "plant_node",
-                       {"scenario": "paper_slew", "duration_s": duration, "exit_at_end": True,
+                       {"scenario": "paper_slew", "duration_s": 40.0, "exit_at_end": True,
                         "wait_for_subscribers": 2, "lockstep_timeout_s": 30.0})
     now_ns = lambda: cv.stamp_to_ns(sens[-1].header.stamp) if sens else 0  # noqa: E731
 
@@ -291,20 +294,26 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
         at(now_ns() * 1e-9 + 0.05)
     t_replace = 4.0
     at(t_replace)
-    # replace the move (to 1.0 rad by 12 s) with one to 0.6 rad by 8 s from now on
-    graph.send_trajectory(_traj(["slew"], [(4 * S, (0.6,), (0.0,), (0.0,))]), alive=[ctrl, plant],
+    # replace the move (to 1.0 rad by 12 s) with one to 0.6 rad in 8 s from its arrival on (so it still
+    # moves when the disable below comes, however late a loaded machine delivers it: checked below)
+    graph.send_trajectory(_traj(["slew"], [(8 * S, (0.6,), (0.0,), (0.0,))]), alive=[ctrl, plant],
                           acknowledged=_taken_by({a: status}))
-    t_disable = 5.5
-    at(t_disable)
+    at(5.5)
     from std_srvs.srv import SetBool
 
     res = graph.call(SetBool, "/controller_node/enable", SetBool.Request(data=False))
     assert res.success, res.message
-    at(t_disable + 0.3)
+    # the sample the controller disabled motion at: its status says so, stamped with that sample's time
+    disabled = lambda: [ns for ns, _, v in _status(status) if v["motion_enabled"] == "False"]  # noqa: E731
+    assert graph.spin_until(lambda: bool(disabled()), 60, alive=[ctrl, plant]), "no disabled status"
+    t_dis = disabled()[0] / S
+    # a stop from any speed within the limits takes at most v_max / a_max (0.5 s on slew); then 0.3 s at rest
+    t_stop = lim.max_velocity / lim.max_acceleration
+    at(t_dis + 0.3)
     graph.send_trajectory(_goal({"slew": 0.9}), alive=[ctrl, plant], acknowledged=_taken_by({a: status}))
-    assert graph.spin_until(lambda: not plant.running(), 300, alive=[ctrl]), plant.output()
+    at(max(t_dis + t_stop + 0.3, now_ns() / S + 0.3))
+    assert plant.interrupt() == 0, plant.output()   # as Ctrl-C ends it
     graph.spin_for(0.5)
-    assert plant.returncode == 0
 
     reasons = [v["last_refusal"] for _, _, v in _status(status)]
     for _, why in bad:
@@ -312,25 +321,28 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
         assert why in ctrl.output()
     assert any("motion is disabled" in r for r in reasons), sorted(set(reasons))
 
-    n = int(round(duration * 1e3))
+    n = min(len(cmd), len(refs))
+    assert n >= int((t_dis + t_stop + 0.3) * 1e3), (n, t_dis)
     stamps = [cv.stamp_to_ns(m.header.stamp) for m in cmd[:n]]
     assert stamps == [k * PERIOD_NS for k in range(n)]
+    assert [cv.stamp_to_ns(m.header.stamp) for m in refs[:n]] == stamps
     u = np.array([cv.valve_current_value(m) for m in cmd[:n]])
     r = np.array([cv.reference_values(m)[0] for m in refs[:n]])
     # nothing of the refused trajectories was applied: bit for bit the offline loop up to the replacement
-    off = simulate("paper_slew", "pltv_mpc", duration_s=duration).axes[a]
+    off = simulate("paper_slew", "pltv_mpc", duration_s=t_replace + 0.01).axes[a]
     k_rep = int(t_replace * 1e3)
     assert np.array_equal(u[:k_rep], off.u[:k_rep])
-    assert not np.array_equal(u, off.u)   # the replacement took effect
+    assert not np.array_equal(u[:off.u.size], off.u)   # the replacement took effect
     # continuous reference: never faster than the speed limit between two samples
     dr = np.abs(np.diff(r))
     assert dr.max() <= lim.max_velocity * 1e-3 * (1 + LIMIT_SLACK) + 1e-12, dr.max()
     assert np.max(np.abs(np.diff(u))) <= DU_MAX * (1 + 1e-9)
     # disabled mid-move: the reference comes to rest within the acceleration limit and stays there
-    k_dis = int(t_disable * 1e3)
+    k_dis = int(round(t_dis * 1e3))
     v = np.diff(r) / 1e-3
+    assert abs(v[k_dis - 2]) > 0.01, (t_dis, v[k_dis - 2])   # it was moving when disabled
     acc = np.diff(v[k_dis - 5:]) / 1e-3
     # (a second difference is the acceleration somewhere in its window; + the rounding of r / Ts^2)
     assert np.max(np.abs(acc)) <= lim.max_acceleration * (1 + LIMIT_SLACK) + 1e-6, np.max(np.abs(acc))
-    assert abs(v[-200:]).max() == 0.0 and np.ptp(r[-200:]) == 0.0
-    assert abs(v[k_dis - 2]) > 0.01   # it was moving when disabled
+    k_rest = int(np.ceil((t_dis + t_stop) * 1e3))
+    assert abs(v[k_rest:]).max() == 0.0 and np.ptp(r[k_rest:]) == 0.0, (t_dis, abs(v[k_rest:]).max())
