@@ -241,3 +241,41 @@ def test_a_scenario_resent_to_a_running_controller_changes_nothing_and_a_new_one
     p = joined.sample(np.arange(now / S, 31.0, 1e-3))[0]
     assert np.max(np.abs(np.diff(p))) <= lim.v_max * 1e-3 * (1 + LIMIT_SLACK)
     assert p[-1] == ax.targets[-1]
+
+
+@pytest.mark.parametrize("t_join_s, y_join, expect_end_s", [
+    (11.98, 0.5, 22.0),    # the move's end (1.0 rad at 12 s) is out of reach: to the next point it can meet
+    (29.98, 0.9, None),    # the last move's end is out of reach and nothing follows: a goal to the last point
+])
+def test_a_late_joiner_that_cannot_meet_the_next_point_in_time_catches_up_within_the_limits(
+        t_join_s, y_join, expect_end_s):
+    """The scenario re-sent to a controller that comes up just before a move ends, holding a position far
+    from the scenario's (a restarted controller_node; the plant re-sends the rest of its scenario): it is
+    not refused (the next point cannot be met in time within the limits); the reference goes within the
+    limits to the first later point it can meet at that point's time, or, where there is none, to the last
+    point as a move planned within the limits (SPEC 4.6), without a jump, and ends on the scenario's."""
+    from drillarm_msgs_py import conversions as cv
+    from drillarm_plant.scenario_player import resend_messages
+
+    ax = load_scenario("paper_slew").axes["slew"]
+    lim = AxisLimits(0.0, 2.0, 0.2, 0.4)
+    now = int(t_join_s * S)
+    (msg,) = resend_messages("paper_slew", "lockstep", now - 20 * TS_NS)
+    stamp, _, pts = cv.trajectory_values(msg)
+    resent = _traj([(t, p[0], v[0], a[0]) for t, p, v, a in pts], stamp)
+    # the old rule (to the next point at its time) is beyond the limits here
+    with pytest.raises(TrajectoryRefused, match="speed"):
+        later = [(t + stamp - now, p[0], v[0], a[0]) for t, p, v, a in pts if t + stamp > now]
+        splice(Timeline(y_join), _traj(later, None), now, lim)
+    joined = Timeline(y_join)
+    splice(joined, resent, now, lim, jump_tolerance=1e-3, max_age_s=math.inf)
+    t = np.arange(now / S, 45.0, 1e-3)
+    p, v, a = joined.sample(t)
+    assert p[0] == pytest.approx(y_join, abs=1e-12)
+    assert np.max(np.abs(v)) <= lim.v_max * (1 + LIMIT_SLACK)
+    assert np.max(np.abs(a)) <= lim.a_max * (1 + LIMIT_SLACK)
+    assert np.max(np.abs(np.diff(p))) <= lim.v_max * 1e-3 * (1 + LIMIT_SLACK)
+    assert p[-1] == ax.targets[-1]
+    if expect_end_s is not None:   # on the scenario's reference from that point on
+        after = t >= expect_end_s
+        assert np.array_equal(p[after], np.array([ax.reference(x)[0] for x in t[after]]))

@@ -375,8 +375,10 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
     reference is a step (refused unless ``allow_steps``). A start in the past (at most
     ``max_age_s``) is placed there too and the part before now dropped; if it does not meet the
     reference at now (within ``jump_tolerance``), the reference goes from its state at now to the
-    next point instead. A goal (one point at 0) is a move planned within the limits
-    (:func:`plan_move`). Nothing changes when the trajectory is refused.
+    next point it can reach at that point's time within the limits instead, or, where it can reach
+    none, to the last point as a goal (a controller that joins a running scenario late). A goal (one
+    point at 0) is a move planned within the limits (:func:`plan_move`). Nothing changes when the
+    trajectory is refused.
     """
     check_points(traj, limits, allow_steps=allow_steps)
     start_ns = now_ns if traj.start_ns is None else int(traj.start_ns)
@@ -418,10 +420,25 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
     pieces = _pieces_from(traj, start_ns, timeline.state(_ns_to_s(start_ns)))
     if abs(_value_at(pieces, now_s, final) - here.position) <= jump_tolerance:
         pieces = [Piece(max(pc.start, now_s), pc.end, pc.segment) for pc in pieces if pc.end > now_s]
-    else:   # from the reference now to the next point
+    else:   # from the reference now to the next point it can reach in time (a late joiner catches up)
+        # the trajectory's own point-to-point pieces still ahead must be within the limits, as always
+        first_lead_in = traj.points[0].t_ns != 0
+        check_segments(traj.joint, [pc.segment for pc in pieces[int(first_lead_in):] if pc.end > now_s],
+                       limits)
         later = tuple(TrajectoryPoint(t - now_ns, p.position, p.velocity, p.acceleration)
                       for t, p in zip(abs_ns, traj.points, strict=True) if t > now_ns)
-        pieces = _pieces_from(AxisTrajectory(traj.joint, now_ns, later), now_ns, here)
+        pieces = None
+        for j in range(len(later)):
+            cand = _pieces_from(AxisTrajectory(traj.joint, now_ns, later[j:]), now_ns, here)
+            try:
+                check_segments(traj.joint, [cand[0].segment], limits)
+            except TrajectoryRefused:
+                continue   # that point comes too soon for the limits: the next one
+            pieces = cand
+            break
+        if pieces is None:   # none in time: a move within the limits to the last point (at rest)
+            seg = plan_move(now_s, here, final, limits)
+            pieces = [Piece(seg.t0, seg.t1, seg)]
     check_segments(traj.joint, [pc.segment for pc in pieces if pc.end > now_s], limits)
     timeline.replace_from(now_s, pieces, final)
     return now_s
