@@ -22,6 +22,7 @@ seconds later (imports, JIT warm-up), when the plant has long centred the valve.
 """
 from __future__ import annotations
 
+import math
 import re
 import time
 
@@ -52,6 +53,8 @@ LOCKSTEP_DURATION_S = 20.0
 free-runs at real-time pace until the new controller answers (4-7 s in fresh-clone runs); from the
 resumption at ~7-9 s the reference catches up with the scenario's (at most the whole move, 0.25 rad / 0.06 m,
 at the motion limits, which are above the scenario's own speed: under 2.5 s) and settles."""
+RESUMED = r"complete commands for t = ([0-9.]+) s: lockstep resumed"
+"""The plant's log line when the new controller's commands resume lockstep (the time of that sample)."""
 CATCHUP_S = 3.0
 """Simulated time the catch-up (at most 2.5 s, above) and the 0.2 s settling need after lockstep resumes."""
 START_BUDGET_S = 12.0
@@ -114,6 +117,15 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
         run.procs["controller"].kill()
         t_restart = time.time_ns()
         new = run.start_controller(key="controller2")
+        if mode == "lockstep":
+            # what is judged needs CATCHUP_S of simulated time after lockstep resumes: the plant is stopped
+            # (as Ctrl-C stops it) a whole logged second after that, not run to the scenario's end at the
+            # pace of a graph of separate processes (~0.3x here: 20-40 s of the serial phase saved)
+            m = plant.wait_for_output(RESUMED, 300)
+            t_end = None if m is None else math.ceil(float(m.group(1)) + CATCHUP_S) + 1
+            if t_end is not None and t_end < LOCKSTEP_DURATION_S:
+                plant.wait_for_output(rf"sim_time={t_end}\.000 s", 300)
+                plant.interrupt()
         assert run.wait_exit("plant", 300) == 0, run.logs()
         assert new.running(), run.logs()
         lost = "controller lost" if mode == "lockstep" else "watchdog centres"
@@ -124,7 +136,7 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
     data = load(bag)
     plant_diag = last_diag(bag, "plant_node")
     overruns = int(plant_diag["overruns"])  # periods a stalled plant process gave up (realtime)
-    m = re.search(r"complete commands for t = ([0-9.]+) s: lockstep resumed", plant.output())
+    m = re.search(RESUMED, plant.output())
     resumed_at = float(m.group(1)) if m else None
     up = log_time(new.output())              # the new process's first log line (after its imports)
     start_s = None if up is None else up - t_restart * 1e-9
