@@ -128,12 +128,22 @@ ensure_kernels() {
   mkdir -p "$NUMBA_CACHE_DIR" && touch "$NUMBA_CACHE_DIR/.warm"
 }
 
+ensure_bytecode() {
+  # Byte-compile the workspace's own modules (skips the up-to-date ones: ~0.2 s). Python writes them
+  # on first import only where PYTHONDONTWRITEBYTECODE is unset; where it is set (as in this
+  # machine's shells) every node process compiled its ~60 drillarm modules from source again
+  # (0.2-0.3 s of CPU per process start).
+  python -m compileall -q -j 0 "$ROOT/ros2_ws/src" "$ROOT/test" "$ROOT/scripts" >/dev/null \
+    || say "WARNING: byte-compiling the workspace failed (it still runs from source)"
+}
+
 # One bootstrap at a time per checkout (parallel shells/tests must not race colcon).
 exec {_drillarm_lock_fd}>"$ROOT/.bootstrap.lock"
 flock "$_drillarm_lock_fd"
 ensure_venv
 ensure_build
 activate
+ensure_bytecode
 ensure_kernels
 flock -u "$_drillarm_lock_fd"
 exec {_drillarm_lock_fd}>&-

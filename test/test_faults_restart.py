@@ -57,6 +57,9 @@ RESUMED = r"complete commands for t = ([0-9.]+) s: lockstep resumed"
 """The plant's log line when the new controller's commands resume lockstep (the time of that sample)."""
 CATCHUP_S = 3.0
 """Simulated time the catch-up (at most 2.5 s, above) and the 0.2 s settling need after lockstep resumes."""
+RECOVERY_S = CATCHUP_S + 3.0
+"""Realtime: wall time from the new controller's agreement with the plant to the end of the run: the
+catch-up and its settling (CATCHUP_S), then 3 s of tracking, of which the last 0.5 s are judged."""
 START_BUDGET_S = 12.0
 """Start-up of the new controller (kill to its first log line) the lockstep case is judged within: the
 free run lasts about the 1 s timeout plus the start-up plus ~1 s to agree, and 1 + 1 + 12 + 1 + 3 < 20.
@@ -125,6 +128,16 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
             t_end = None if m is None else math.ceil(float(m.group(1)) + CATCHUP_S) + 1
             if t_end is not None and t_end < LOCKSTEP_DURATION_S:
                 plant.wait_for_output(rf"sim_time={t_end}\.000 s", 300)
+                plant.interrupt()
+        elif new.wait_for_output("agrees with this controller", 60):
+            # realtime: the recovery is judged RECOVERY_S after the new controller agreed with the plant
+            # (the catch-up to the scenario's reference takes at most 2.5 s on the wall clock, whatever
+            # the scheduler does); the plant is stopped then, not at the 30 s end (which remains the
+            # bound for a start-up so slow that the plant ends first)
+            t_stop = time.monotonic() + RECOVERY_S
+            while plant.alive() and time.monotonic() < t_stop:
+                time.sleep(0.05)
+            if plant.alive():
                 plant.interrupt()
         assert run.wait_exit("plant", 300) == 0, run.logs()
         assert new.running(), run.logs()
