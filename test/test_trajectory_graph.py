@@ -140,6 +140,16 @@ def _truth_at(msgs: list, ns: int):
     return msgs[i]
 
 
+def _best_effort(profile):
+    from copy import copy
+
+    from rclpy.qos import ReliabilityPolicy
+
+    out = copy(profile)
+    out.reliability = ReliabilityPolicy.BEST_EFFORT
+    return out
+
+
 def _goal(positions: dict[str, float]):
     joints = list(positions)
     return cv.trajectory_msg(0, joints, [(0, tuple(positions[j] for j in joints), None, None)])
@@ -152,7 +162,12 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
     axes = ("slew", "pitch")
     status = {a: graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
               for a in axes}
-    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP) for a in axes}
+    # realtime: this process takes 2,000 ground-truth samples a second in Python beside two SCHED_FIFO
+    # processes on two cores and falls behind; as a RELIABLE reader it then stopped receiving anything at all
+    # from some point on (4 of 7 runs here: the wait for a goal timed out with its newest samples 30-85 s old;
+    # README, Known limitations). Best effort: it may miss samples, but it keeps receiving.
+    truth_qos = qos.LOOP if mode == "lockstep" else _best_effort(qos.LOOP)
+    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], truth_qos) for a in axes}
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
     assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180,
@@ -209,7 +224,10 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
                 assert lo - RUNAWAY_BOUND[a] <= y <= hi + RUNAWAY_BOUND[a], (a, y, prev_goal[a], hole[a])
             if short:
                 pytest.skip(f"goal {i} not reported in position: {short}")
-            raise AssertionError((hole, {a: _status(status[a][-3:]) for a in axes}, ctrl.output()[-3000:]))
+            # (what this process last received: a reader that stopped receiving shows an old stamp here)
+            last = {a: (_stamp(truth[a][-1]) * 1e-9, len(truth[a])) for a in axes} | {"now": time.time()}
+            raise AssertionError((hole, last, {a: _status(status[a][-3:]) for a in axes},
+                                  ctrl.output()[-3000:]))
         t_in_ax = {a: next(ns for ns, _, v in _status(status[a][n_status[a]:])
                            if int(v["accepted"]) == i + 1 and v["in_position"] == "True") for a in axes}
         t_in = max(t_in_ax.values())
@@ -329,16 +347,17 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     u = np.array([cv.valve_current_value(m) for m in cmd[:n]])
     r = np.array([cv.reference_values(m)[0] for m in refs[:n]])
     # nothing of the refused trajectories was applied: bit for bit the offline loop up to the replacement
-    off = simulate("paper_slew", "pltv_mpc", duration_s=t_replace + 0.01).axes[a]
+    k_dis = int(round(t_dis * 1e3))
+    off = simulate("paper_slew", "pltv_mpc", duration_s=t_dis).axes[a]
     k_rep = int(t_replace * 1e3)
     assert np.array_equal(u[:k_rep], off.u[:k_rep])
-    assert not np.array_equal(u[:off.u.size], off.u)   # the replacement took effect
+    # the replacement took effect before the disable (the move it replaced goes on to 1.0 rad by 12 s)
+    assert not np.array_equal(r[:k_dis], off.r[:k_dis])
     # continuous reference: never faster than the speed limit between two samples
     dr = np.abs(np.diff(r))
     assert dr.max() <= lim.max_velocity * 1e-3 * (1 + LIMIT_SLACK) + 1e-12, dr.max()
     assert np.max(np.abs(np.diff(u))) <= DU_MAX * (1 + 1e-9)
     # disabled mid-move: the reference comes to rest within the acceleration limit and stays there
-    k_dis = int(round(t_dis * 1e3))
     v = np.diff(r) / 1e-3
     assert abs(v[k_dis - 2]) > 0.01, (t_dis, v[k_dis - 2])   # it was moving when disabled
     acc = np.diff(v[k_dis - 5:]) / 1e-3
