@@ -140,14 +140,25 @@ def _truth_at(msgs: list, ns: int):
     return msgs[i]
 
 
-def _best_effort(profile):
-    from copy import copy
+STALL_S = 5.0
+"""Realtime: this process has stopped receiving from the graph when the newest message it holds (ground
+truth at 1 kHz, status at 10 Hz) is older than this on the wall clock while the plant runs."""
 
-    from rclpy.qos import ReliabilityPolicy
 
-    out = copy(profile)
-    out.reliability = ReliabilityPolicy.BEST_EFFORT
-    return out
+def _reception_stall(truth, status, axes) -> str:
+    """Realtime: why this test process cannot judge the run (empty if it can): it stopped receiving from
+    the graph. Beside the plant and the controller at SCHED_FIFO on two cores, this Python reader of
+    2,000 ground-truth samples a second fell behind and then received nothing on any topic for the rest of
+    the run, while the nodes ran on (4 of 7 runs of this test alone on one machine, 2 of 4 fresh-clone
+    runs; taking the ground truth best effort did not prevent it; README, Known limitations)."""
+    stamps = [_stamp(m) for a in axes for m in (truth[a][-1:] + status[a][-1:])]
+    if not stamps:
+        return ""
+    age = (time.time_ns() - max(stamps)) * 1e-9
+    if age <= STALL_S:
+        return ""
+    return (f"this test process stopped receiving from the graph (its newest message is {age:.0f} s old "
+            "while the plant runs): not judged (safety asserted on what it received)")
 
 
 def _goal(positions: dict[str, float]):
@@ -162,12 +173,7 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
     axes = ("slew", "pitch")
     status = {a: graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
               for a in axes}
-    # realtime: this process takes 2,000 ground-truth samples a second in Python beside two SCHED_FIFO
-    # processes on two cores and falls behind; as a RELIABLE reader it then stopped receiving anything at all
-    # from some point on (4 of 7 runs here: the wait for a goal timed out with its newest samples 30-85 s old;
-    # README, Known limitations). Best effort: it may miss samples, but it keeps receiving.
-    truth_qos = qos.LOOP if mode == "lockstep" else _best_effort(qos.LOOP)
-    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], truth_qos) for a in axes}
+    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP) for a in axes}
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
     ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
     assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180,
@@ -212,12 +218,15 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
             if mode != "realtime" or now - t_wait0 < t_move + 5.0 or now - checked[0] < 1.0:
                 return False
             checked[0] = now
-            return bool(_shortfall(diag, axes, ctrl.output()))
+            return bool(_shortfall(diag, axes, ctrl.output())
+                        or (plant.running() and _reception_stall(truth, status, axes)))
 
         wait_s = 300 if mode == "lockstep" else 3 * t_move + 15
         graph.spin_until(arrived_or_short, wait_s, alive=[ctrl, plant])
         if not arrived(i, n_status):
-            short = _shortfall(diag, axes, ctrl.output()) if mode == "realtime" else ""
+            short = ((_shortfall(diag, axes, ctrl.output())
+                      or (_reception_stall(truth, status, axes) if plant.running() else ""))
+                     if mode == "realtime" else "")
             for a in axes:   # safety whatever the machine: no runaway off the path to the hole
                 y = cv.named_vector_values(truth[a][-1])["position"]
                 lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
