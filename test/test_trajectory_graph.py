@@ -149,7 +149,7 @@ def _reception_stall(truth, status, axes) -> str:
     """Realtime: why this test process cannot judge the run (empty if it can): it stopped receiving from
     the graph. Beside the plant and the controller at SCHED_FIFO on two cores, this Python reader of
     2,000 ground-truth samples a second fell behind and then received nothing on any topic for the rest of
-    the run, while the nodes ran on (4 of 7 runs of this test alone on one machine, 2 of 4 fresh-clone
+    the run, while the nodes ran on (4 of 7 runs of this test alone on one machine, 2 of 3 fresh-clone
     runs; taking the ground truth best effort did not prevent it; README, Known limitations)."""
     stamps = [_stamp(m) for a in axes for m in (truth[a][-1:] + status[a][-1:])]
     if not stamps:
