@@ -134,10 +134,7 @@ def test_controller_restart_is_bumpless(tmp_path, ros_domain, mode):
             # (the catch-up to the scenario's reference takes at most 2.5 s on the wall clock, whatever
             # the scheduler does); the plant is stopped then, not at the 30 s end (which remains the
             # bound for a start-up so slow that the plant ends first)
-            t_stop = time.monotonic() + RECOVERY_S
-            while plant.alive() and time.monotonic() < t_stop:
-                time.sleep(0.05)
-            if plant.alive():
+            if plant.wait(RECOVERY_S) is None:
                 plant.interrupt()
         assert run.wait_exit("plant", 300) == 0, run.logs()
         assert new.running(), run.logs()

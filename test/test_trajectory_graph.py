@@ -184,6 +184,13 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
                         "lockstep_timeout_s": 30.0})
     assert graph.spin_until(lambda: all(len(truth[a]) > 200 for a in axes), 300, alive=[ctrl, plant]), \
         plant.output()
+
+    def not_judged() -> str:
+        """Realtime: why a goal cannot be judged here ('' if it can): the machine did not run the loop, or
+        this process stopped receiving from a plant that runs on."""
+        return (_shortfall(diag, axes, ctrl.output())
+                or (_reception_stall(truth, status, axes) if plant.running() else ""))
+
     tol = {a: default_motion(a).position_tolerance for a in axes}   # (not set: the default)
     # the sensor's own error on top of the tolerance: resolution (one count) plus 5 sigma of noise
     sensor_err = {"slew": 2 * math.pi / 2 ** sp.encoder_bits + 5 * sp.encoder_noise_rad,
@@ -218,15 +225,12 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
             if mode != "realtime" or now - t_wait0 < t_move + 5.0 or now - checked[0] < 1.0:
                 return False
             checked[0] = now
-            return bool(_shortfall(diag, axes, ctrl.output())
-                        or (plant.running() and _reception_stall(truth, status, axes)))
+            return bool(not_judged())
 
         wait_s = 300 if mode == "lockstep" else 3 * t_move + 15
         graph.spin_until(arrived_or_short, wait_s, alive=[ctrl, plant])
         if not arrived(i, n_status):
-            short = ((_shortfall(diag, axes, ctrl.output())
-                      or (_reception_stall(truth, status, axes) if plant.running() else ""))
-                     if mode == "realtime" else "")
+            short = not_judged() if mode == "realtime" else ""
             for a in axes:   # safety whatever the machine: no runaway off the path to the hole
                 y = cv.named_vector_values(truth[a][-1])["position"]
                 lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
