@@ -34,6 +34,7 @@ from drillarm_bringup.graph import executable, param_value, ros_args  # noqa: F4
 from drillarm_msgs_py import realtime
 
 LOCK_DIR = Path(tempfile.gettempdir()) / "drillarm-ros-domains"
+RESEND_S = 5.0  # wall: a request not answered within this is sent again (Graph.ask)
 
 
 # --- domains ------------------------------------------------------------------------------
@@ -277,14 +278,31 @@ class Graph:
                 return   # (a process that exited is the caller's to report)
             assert time.monotonic() < deadline, "the trajectory was never acknowledged"
 
+    def ask(self, send: Callable[[], Any], what: str, timeout_s: float = 30.0) -> Any:
+        """The result of the future ``send()`` returns, sending again every ``RESEND_S`` until one is
+        answered within ``timeout_s`` (TimeoutError).
+
+        Why again: a server sends its response only once the client's response reader has matched
+        its response writer, and rmw_fastrtps waits 100 ms for that (``max_blocking_time``), then
+        drops the response. A client is "ready" as soon as its own side has matched, so on a loaded
+        host the first request of a new client can be answered into the void (ros2/rmw_fastrtps#390,
+        #704). Every request sent here is idempotent (get, list, describe; set to the same values;
+        enable / disable)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            fut = send()
+            if self.spin_until(fut.done, min(RESEND_S, max(deadline - time.monotonic(), 0.0))):
+                return fut.result()
+            if time.monotonic() >= deadline:
+                raise TimeoutError(f"{what}: no response within {timeout_s:g} s")
+
     def call(self, srv_type, name: str, request, timeout_s: float = 30.0):
-        """Call a service of another node and return its response (AssertionError on a timeout)."""
+        """Call a service of another node and return its response (AssertionError when it is not
+        available, TimeoutError when it does not answer)."""
         client = self.node.create_client(srv_type, name)
         try:
             assert self.spin_until(client.service_is_ready, timeout_s), f"service {name} not available"
-            fut = client.call_async(request)
-            assert self.spin_until(fut.done, timeout_s), f"service {name}: no response"
-            return fut.result()
+            return self.ask(lambda: client.call_async(request), f"service {name}", timeout_s)
         finally:
             self.node.destroy_client(client)
 
@@ -303,10 +321,8 @@ class Graph:
         client = AsyncParameterClient(self.node, node_name)
         if not self._wait_services(client, timeout_s):
             raise TimeoutError(f"parameter services of {node_name} not available")
-        fut = client.set_parameters(list(msgs))
-        if not self.spin_until(fut.done, timeout_s):
-            raise TimeoutError(f"set_parameters on {node_name} did not answer")
-        return list(fut.result().results)
+        res = self.ask(lambda: client.set_parameters(list(msgs)), f"set_parameters on {node_name}", timeout_s)
+        return list(res.results)
 
     def get_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
         from rclpy.parameter import parameter_value_to_python
@@ -315,10 +331,9 @@ class Graph:
         client = AsyncParameterClient(self.node, node_name)
         if not self._wait_services(client, timeout_s):
             raise TimeoutError(f"parameter services of {node_name} not available")
-        fut = client.get_parameters(list(names))
-        if not self.spin_until(fut.done, timeout_s):
-            raise TimeoutError(f"get_parameters on {node_name} did not answer")
-        return {n: parameter_value_to_python(v) for n, v in zip(names, fut.result().values, strict=True)}
+        res = self.ask(lambda: client.get_parameters(list(names)), f"get_parameters on {node_name}",
+                       timeout_s)
+        return {n: parameter_value_to_python(v) for n, v in zip(names, res.values, strict=True)}
 
     def list_parameters(self, node_name: str, timeout_s: float = 30.0) -> list[str]:
         """ListParameters on ``node_name`` (what ``ros2 param list`` shows): every name, any depth."""
@@ -327,10 +342,8 @@ class Graph:
         client = AsyncParameterClient(self.node, node_name)
         if not self._wait_services(client, timeout_s):
             raise TimeoutError(f"parameter services of {node_name} not available")
-        fut = client.list_parameters()
-        if not self.spin_until(fut.done, timeout_s):
-            raise TimeoutError(f"list_parameters on {node_name} did not answer")
-        return sorted(fut.result().result.names)
+        res = self.ask(client.list_parameters, f"list_parameters on {node_name}", timeout_s)
+        return sorted(res.result.names)
 
     def describe_parameters(self, node_name: str, names: Sequence[str], timeout_s: float = 30.0) -> dict:
         """DescribeParameters on ``node_name`` (what ``ros2 param describe`` shows): name -> descriptor."""
@@ -339,10 +352,9 @@ class Graph:
         client = AsyncParameterClient(self.node, node_name)
         if not self._wait_services(client, timeout_s):
             raise TimeoutError(f"parameter services of {node_name} not available")
-        fut = client.describe_parameters(list(names))
-        if not self.spin_until(fut.done, timeout_s):
-            raise TimeoutError(f"describe_parameters on {node_name} did not answer")
-        return dict(zip(names, fut.result().descriptors, strict=True))
+        res = self.ask(lambda: client.describe_parameters(list(names)), f"describe_parameters on {node_name}",
+                       timeout_s)
+        return dict(zip(names, res.descriptors, strict=True))
 
     def _wait_services(self, client, timeout_s: float) -> bool:
         return self.spin_until(client.services_are_ready, timeout_s)

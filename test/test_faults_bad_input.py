@@ -18,6 +18,8 @@ controller tracks again. The controller does not subscribe to /clock.
 from __future__ import annotations
 
 import math
+import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -41,6 +43,7 @@ PRESSURE_BAD = {"slew": {200: (NAN, None), 210: (None, INF), 220: (-INF, None), 
                           290: (None, -1.5e7), 750: (1e20, None)}}
 COMMAND_BAD = {"slew": {400: NAN, 410: INF, 420: -INF, 430: 1.0, 440: -0.5, 800: 1e300},
                "pitch": {450: NAN, 460: -INF, 470: INF, 480: -1.0, 490: 0.05, 850: -1e300}}
+MATCH_WAIT_S = 60.0  # wall; matching takes milliseconds on an idle host, seconds on a loaded one
 CLOCK_BAD = {300: -5, 310: 2**31 - 1, 320: 0}  # /clock sec values injected after sample k (slew)
 
 
@@ -55,6 +58,7 @@ class Relay:
         self.g = graph
         self.cmd_in: dict[str, dict[int, float]] = {a: {} for a in axes}   # the controller's own answers
         self.pubs = []
+        self.readers: dict[Any, int] = {}   # contract-topic publisher -> the readers it must reach
         self.clock_pub = graph.publisher(topics.CLOCK, MESSAGE_TYPES["clock"], qos.CLOCK)
         self.clock_sent = 0
         jt = MESSAGE_TYPES["sensor"]
@@ -63,6 +67,8 @@ class Relay:
             pp = graph.publisher(topics.pressure(a), jt, qos.LOOP)
             pc = graph.publisher(topics.valve_current(a), jt, qos.LOOP)
             self.pubs += [ps, pp, pc]
+            # measurements: controller and recorder; commands: plant and recorder
+            self.readers.update({ps: 2, pp: 2, pc: 2})
             graph.subscribe(f"/fault/{a}/sensor", jt, qos.LOOP,
                             lambda m, a=a, p=ps: self._sensor(a, m, p))
             graph.subscribe(f"/fault/{a}/pressure", jt, qos.LOOP,
@@ -74,11 +80,24 @@ class Relay:
     def _k(m) -> int:
         return cv.stamp_to_ns(m.header.stamp) // PERIOD_NS
 
+    def _forward(self, pub, m) -> None:
+        """Publish once ``pub`` has matched all its readers. A reader counted by the graph (or by the
+        other side's match) may not be matched by this writer yet, and a VOLATILE sample published
+        before that match is lost to it: in lockstep one lost command stalls the plant until its
+        lockstep timeout, after which it free-runs and the samples are no longer answered one by one
+        (a CI run failed so: 'not every sample answered once')."""
+        need = self.readers.pop(pub, 0)
+        if need:
+            end = time.monotonic() + MATCH_WAIT_S
+            while pub.get_subscription_count() < need and time.monotonic() < end:
+                time.sleep(0.002)   # matching runs on DDS's threads, not on this executor
+        pub.publish(m)
+
     def _sensor(self, a, m, pub):
         k = self._k(m)
         if k in SENSOR_BAD[a]:
             m.position = [SENSOR_BAD[a][k]]
-        pub.publish(m)
+        self._forward(pub, m)
         if a == "slew" and k in CLOCK_BAD:
             self.clock_pub.publish(Clock(clock=Time(sec=CLOCK_BAD[k], nanosec=0)))
             self.clock_sent += 1
@@ -88,14 +107,14 @@ class Relay:
         if k in PRESSURE_BAD[a]:
             p1, p2 = PRESSURE_BAD[a][k]
             m.position = [m.position[0] if p1 is None else p1, m.position[1] if p2 is None else p2]
-        pub.publish(m)
+        self._forward(pub, m)
 
     def _command(self, a, m, pub):
         k = self._k(m)
         self.cmd_in[a].setdefault(k, cv.valve_current_value(m))
         if k in COMMAND_BAD[a]:
             m.effort = [COMMAND_BAD[a][k]]
-        pub.publish(m)
+        self._forward(pub, m)
 
 
 def test_bad_values_on_every_subscribed_topic(tmp_path, ros_domain, graph):
@@ -117,6 +136,8 @@ def test_bad_values_on_every_subscribed_topic(tmp_path, ros_domain, graph):
         graph.spin_for(0.5)
         assert plant.returncode == 0, run.logs()
         assert ctrl.running(), run.logs()
+        # exact only while lockstep holds: a free-running plant no longer waits for each answer
+        assert "controller lost" not in plant.output(), run.logs()
         clock_subs = {i.node_name for i in graph.node.get_subscriptions_info_by_topic(topics.CLOCK)}
     finally:
         run.stop_all()
