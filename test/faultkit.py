@@ -237,10 +237,12 @@ def diag_values(bag: Path, status_name: str) -> list[tuple[int, str, dict[str, s
     return out
 
 
-MAX_MISS_SHARE = 0.5
-"""A run whose controller missed the deadline of more than half its samples did not run the 1 kHz loop
-in real time at all (it ran at under half its rate: outside its design). Normal jitter on a loaded
-machine misses 4-25 % (README); this happens only on a machine too slow for the loop (SPEC 9.2)."""
+MAX_MISS_SHARE = 0.25
+"""Tracking is judged in real time only where the controller missed at most this share of its deadlines
+(SPEC 9.2). Its misses are almost all skipped samples, so a share s means it commanded at (1 - s) kHz,
+each command held 1 / (1 - s) periods, while its model assumes one: the loop leaves its design as s grows,
+and the error it makes by itself takes over the runaway bound (README "The realtime loop" has the
+measured relation). 25 % is the upper end of the normal jitter on a loaded machine (README)."""
 
 
 def realtime_shortfall(bag: Path, axes) -> str:

@@ -68,18 +68,10 @@ def _taken_by(status: dict[str, list]):
     return lambda: all(_counts(m) != before[a] for a, m in status.items())
 
 
-SETTLE_MISS_SHARE = 0.25
-"""Settling at a hole is judged in realtime only where the controller missed at most this share of its
-deadlines (the README's normal jitter on a loaded machine, 4-25 %): beyond it the answers come one or
-more periods late, and a delayed loop can limit-cycle at a hole (README "Sensor and transport delay",
-issue #13), which is a property of the machine's timing, not of this run's code (fresh-clone run P: slew
-swung +-5 mrad at its first hole for 40 s, with misses under the 50 % of MAX_MISS_SHARE while the run's
-other realtime tests missed 60-67 %, and five plant stalls)."""
-
-
 def _shortfall(diag, axes, ctrl_output: str = "") -> str:
     """Why a realtime run cannot be judged for settling (SPEC 9.2): the controller's own deadline misses
-    beyond SETTLE_MISS_SHARE, or plant stalls long enough for the controller to declare its input stale
+    beyond MAX_MISS_SHARE (a delayed loop can limit-cycle at a hole: README "Sensor and transport
+    delay", issue #13), or plant stalls long enough for the controller to declare its input stale
     (it re-initialises from the measurement each time)."""
     last = {}
     for a in axes:
@@ -87,7 +79,7 @@ def _shortfall(diag, axes, ctrl_output: str = "") -> str:
         if not st:
             return f"{a}: no controller diagnostics"
         last[a] = st[-1][2]
-    short = shortfall_of(last, SETTLE_MISS_SHARE)
+    short = shortfall_of(last)
     stalls = ctrl_output.count("stale sensor")
     if not short and stalls:
         short = (f"the plant's samples stalled {stalls} times for longer than the controller's stale "
