@@ -31,9 +31,12 @@ from faultkit import Run, load, log_time, realtime_shortfall, record_figure, wri
 pytestmark = [pytest.mark.timeout(600), pytest.mark.realtime]
 
 FLUSH_S = 1.0  # recorder default flush_period_s
-PLANT_END_S = 180.0
-"""Wall time the plant gets to end its 12 s scenario after the restarted recorders are up: 12 s of
-run, at most 5 s of acknowledgement wait at the end, and a loaded machine's start-up many times over."""
+PLANT_END_S = 60.0
+"""Wall time the plant gets to end its 12 s scenario after the restarted recorders are up. A realtime plant
+ends on the wall clock: the scenario's 12 s from its start (already running here), plus at most
+ACK_WAIT_S (5 s) of acknowledgement wait, plus the length of each lag it gave up (CI's stall gave up three
+of 2 s), so 60 s is 3x that with room to spare; a plant still running then has stopped publishing
+(CI's: nothing for 300 s). (Was 180 s: the expected failure cost 240 s of the serial phase.)"""
 
 
 def _thread_states(pid: int) -> list[dict[str, str]]:

@@ -26,6 +26,7 @@ from drillarm_control.motion import default_motion
 from drillarm_control.trajectory import LIMIT_SLACK
 from drillarm_msgs_py import conversions as cv
 from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py.diagnostics import PLANT_STATUS
 from drillarm_msgs_py.types import MESSAGE_TYPES
 from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.simulate import simulate
@@ -124,33 +125,56 @@ def _stamp(msg) -> int:
     return cv.stamp_to_ns(msg.header.stamp)
 
 
-def _truth_at(msgs: list, ns: int):
-    """The first message of ``msgs`` (in stamp order) stamped at or after ``ns``."""
-    i = len(msgs) - 1
-    while i > 0 and _stamp(msgs[i - 1]) >= ns:
-        i -= 1
-    return msgs[i]
-
-
 STALL_S = 5.0
-"""Realtime: this process has stopped receiving from the graph when the newest message it holds (ground
-truth at 1 kHz, status at 10 Hz) is older than this on the wall clock while the plant runs."""
+"""Realtime: this process has stopped receiving from the graph when the newest /diagnostics message it
+holds (the nodes publish theirs at 10 Hz) is older than this on the wall clock while the plant runs."""
 
 
-def _reception_stall(truth, status, axes) -> str:
+def _reception_stall(diag) -> str:
     """Realtime: why this test process cannot judge the run (empty if it can): it stopped receiving from
-    the graph. Beside the plant and the controller at SCHED_FIFO on two cores, this Python reader of
-    2,000 ground-truth samples a second fell behind and then received nothing on any topic for the rest of
-    the run, while the nodes ran on (4 of 7 runs of this test alone on one machine, 2 of 3 fresh-clone
-    runs; taking the ground truth best effort did not prevent it; README, Known limitations)."""
-    stamps = [_stamp(m) for a in axes for m in (truth[a][-1:] + status[a][-1:])]
-    if not stamps:
+    the graph. (When it also took the 2,000 ground-truth samples a second live, beside the plant and the
+    controller at SCHED_FIFO on two cores, it stopped receiving anything at all in 4 of 7 runs alone and
+    2 of 3 fresh-clone runs; the truth now comes from the recorder's bag: README, Known limitations.)"""
+    if not diag:
         return ""
-    age = (time.time_ns() - max(stamps)) * 1e-9
+    age = (time.time_ns() - _stamp(diag[-1])) * 1e-9
     if age <= STALL_S:
         return ""
-    return (f"this test process stopped receiving from the graph (its newest message is {age:.0f} s old "
-            "while the plant runs): not judged (safety asserted on what it received)")
+    return (f"this test process stopped receiving from the graph (its newest /diagnostics is {age:.0f} s "
+            "old while the plant runs): not judged (safety asserted on the bag)")
+
+
+def _plant_periods(diag) -> int:
+    """Periods the plant has run, from its newest /diagnostics status (0 before the first)."""
+    st = rosgraph.diagnostic_statuses(diag, PLANT_STATUS)
+    return int(st[-1][2]["periods"]) if st else 0
+
+
+class _BagTruth:
+    """Ground truth of the run from the recorder's bag, read after the nodes have stopped: position per
+    axis against the plant's stamps (ns)."""
+
+    def __init__(self, bag: Path, axes):
+        from faultkit import raw_series
+
+        self.t, self.y = {}, {}
+        for a in axes:
+            st, _, msgs = raw_series(bag, topics.ground_truth(a))
+            order = np.argsort(st, kind="stable")
+            self.t[a] = st[order]
+            self.y[a] = np.array([cv.named_vector_values(msgs[i])["position"] for i in order])
+
+    def at(self, a: str, ns: int) -> float:
+        """The true position of the first sample stamped at or after ``ns``."""
+        i = int(np.searchsorted(self.t[a], ns))
+        assert i < self.t[a].size, (a, ns, int(self.t[a][-1]))
+        return float(self.y[a][i])
+
+    def between(self, a: str, ns0: int, ns1: int | None = None) -> np.ndarray:
+        m = self.t[a] >= ns0
+        if ns1 is not None:
+            m &= self.t[a] <= ns1
+        return self.y[a][m]
 
 
 def _goal(positions: dict[str, float]):
@@ -159,40 +183,50 @@ def _goal(positions: dict[str, float]):
 
 
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
-def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
+def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_path):
     sc = load_scenario("bolt_pattern")
     sp = sc.sensor_params()
     axes = ("slew", "pitch")
+    # live: only the 10 Hz topics (the ground truth is judged from the recorder's bag afterwards)
     status = {a: graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
               for a in axes}
-    truth = {a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP) for a in axes}
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+    rec = start_node("drillarm_bringup", "recorder_node",
+                     {"out_dir": str(tmp_path), "name": "bag", "axes": list(axes), "mode": mode})
     ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
     assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180,
-                                     alive=[ctrl]), ctrl.output()
+                                     alive=[ctrl, rec]), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "bolt_pattern", "clock_mode": mode, "duration_s": 200.0,
-                        "play_reference": False, "wait_for_subscribers": 1, "wait_for_truth_subscribers": 1,
+                        "play_reference": False, "wait_for_subscribers": 2, "wait_for_truth_subscribers": 1,
                         "lockstep_timeout_s": 30.0})
-    assert graph.spin_until(lambda: all(len(truth[a]) > 200 for a in axes), 300, alive=[ctrl, plant]), \
-        plant.output()
+    nodes = [ctrl, plant, rec]
+    # running, holding its position: the status is published on change, the plant's diagnostics periodically
+    assert graph.spin_until(lambda: all(status[a] for a in axes) and _plant_periods(diag) >= 200, 300,
+                            alive=nodes), plant.output()
 
     def not_judged() -> str:
         """Realtime: why a goal cannot be judged here ('' if it can): the machine did not run the loop, or
         this process stopped receiving from a plant that runs on."""
         return (_shortfall(diag, axes, ctrl.output())
-                or (_reception_stall(truth, status, axes) if plant.running() else ""))
+                or (_reception_stall(diag) if plant.running() else ""))
+
+    def stop_and_read() -> _BagTruth:
+        for p in nodes:   # the plant first: the recorder then closes a bag with every sample it got
+            p.stop()
+        assert rec.returncode == 0, rec.output()
+        return _BagTruth(tmp_path / "bag", axes)
 
     tol = {a: default_motion(a).position_tolerance for a in axes}   # (not set: the default)
     # the sensor's own error on top of the tolerance: resolution (one count) plus 5 sigma of noise
     sensor_err = {"slew": 2 * math.pi / 2 ** sp.encoder_bits + 5 * sp.encoder_noise_rad,
                   "pitch": sp.displacement_resolution_m + 5 * sp.displacement_noise_m}
-    figures = []
+    reached = []   # (goal index, hole, sample stamp judged in position per axis, time to it)
     first = readme_message()   # the README's one-message example first, then the holes
     goals = [dict(zip(first.joint_names, first.points[0].positions, strict=True)), *_holes()]
+    prev_goal = {a: sc.axes[a].initial for a in axes}   # the plant starts there and the controller holds
     for i, hole in enumerate(goals):
         n_status = {a: len(status[a]) for a in axes}
-        t_sent = max(cv.stamp_to_ns(truth["slew"][-1].header.stamp), 0)
         graph.send_trajectory(first if i == 0 else _goal(hole), alive=[ctrl, plant],
                               acknowledged=_taken_by(status))
 
@@ -204,7 +238,6 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
             return True
         # realtime: the move takes its planned time on the wall clock; three times that plus 15 s for the
         # settling and the messages, then the run is judged (a machine that cannot run the loop is skipped)
-        prev_goal = goals[i - 1] if i else {a: cv.named_vector_values(truth[a][-1])["position"] for a in axes}
         t_move = max(1.875 * abs(hole[a] - prev_goal[a]) / default_motion(a).max_velocity for a in axes)
         # (realtime, a machine that does not run the loop: once the planned move and 5 s of settling are
         # over, a shortfall ends the wait; the goal is not judged then, only the safety below)
@@ -221,36 +254,43 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
 
         wait_s = 300 if mode == "lockstep" else 3 * t_move + 15
         graph.spin_until(arrived_or_short, wait_s, alive=[ctrl, plant])
+        # the move starts at the sample the controller accepted it (its status is published on that change)
+        t_sent = min((ns for a in axes for ns, _, v in _status(status[a][n_status[a]:])
+                      if int(v["accepted"]) == i + 1), default=None)
+        assert t_sent is not None, (i, {a: _status(status[a][-2:]) for a in axes})
         if not arrived(i, n_status):
             short = not_judged() if mode == "realtime" else ""
-            for a in axes:   # safety whatever the machine: no runaway off the path to the hole
-                y = cv.named_vector_values(truth[a][-1])["position"]
+            last = {a: _status(status[a][-3:]) for a in axes}
+            truth = stop_and_read()
+            for a in axes:   # safety whatever the machine: no runaway off the path to the hole, any sample
+                y = truth.between(a, t_sent)
                 lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
-                assert lo - RUNAWAY_BOUND[a] <= y <= hi + RUNAWAY_BOUND[a], (a, y, prev_goal[a], hole[a])
+                assert y.size and lo - RUNAWAY_BOUND[a] <= y.min() and y.max() <= hi + RUNAWAY_BOUND[a], \
+                    (a, y.min(initial=np.nan), y.max(initial=np.nan), prev_goal[a], hole[a])
             if short:
                 pytest.skip(f"goal {i} not reported in position: {short}")
-            # (what this process last received: a reader that stopped receiving shows an old stamp here)
-            last = {a: (_stamp(truth[a][-1]) * 1e-9, len(truth[a])) for a in axes} | {"now": time.time()}
-            raise AssertionError((hole, last, {a: _status(status[a][-3:]) for a in axes},
-                                  ctrl.output()[-3000:]))
+            raise AssertionError((i, hole, last, ctrl.output()[-3000:]))
         t_in_ax = {a: next(ns for ns, _, v in _status(status[a][n_status[a]:])
                            if int(v["accepted"]) == i + 1 and v["in_position"] == "True") for a in axes}
-        t_in = max(t_in_ax.values())
-        row = {"hole": i, "time_s": (t_in - t_sent) / S}
-        # the true position of the sample the controller judged in position (the status carries its
-        # stamp): this process's 1 kHz ground-truth queue can lag the 10 Hz status by seconds on a
-        # loaded machine (realtime), so its newest message may be from earlier on the move
-        assert graph.spin_until(lambda t=t_in_ax: all(_stamp(truth[a][-1]) >= t[a] for a in axes), 120,
-                                alive=[ctrl, plant]), {a: (_stamp(truth[a][-1]), t_in_ax[a]) for a in axes}
+        reached.append((i, hole, t_in_ax, (max(t_in_ax.values()) - t_sent) / S))
         for a in axes:
-            y = cv.named_vector_values(_truth_at(truth[a], t_in_ax[a]))["position"]
-            row[f"{a}_error"] = y - hole[a]
-            # judged on the true position: within the tolerance plus what the sensor adds
-            assert abs(y - hole[a]) <= tol[a] + sensor_err[a], (i, a, y, hole[a])
             assert not any("refused" in v["last_refusal"] for _, _, v in _status(status[a])
                            if v["last_refusal"])
+        prev_goal = hole
+    last = rosgraph.diagnostic_statuses(diag, "controller_node/slew")[-1][2]
+    assert last["trajectory.accepted"] == str(len(reached))
+    truth = stop_and_read()
+    figures = []
+    for i, hole, t_in_ax, time_s in reached:
+        row = {"hole": i, "time_s": time_s}
+        for a in axes:
+            # the true position of the sample the controller judged in position (the status carries its
+            # stamp), within the tolerance plus what the sensor adds
+            y = truth.at(a, t_in_ax[a])
+            row[f"{a}_error"] = y - hole[a]
+            assert abs(y - hole[a]) <= tol[a] + sensor_err[a], (i, a, y, hole[a])
         figures.append(row)
-    print(f"\n{mode}: time to each goal (README example = 0, then holes 1-5; sent -> in position, plant "
+    print(f"\n{mode}: time to each goal (README example = 0, then holes 1-5; accepted -> in position, plant "
           "time) and the true error then:")
     for r in figures:
         print(f"  goal {r['hole']}: {r['time_s']:.3f} s, slew {r['slew_error']:+.2e} rad, "
@@ -263,8 +303,6 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode):
         t_min = max(1.875 * abs(hole[a] - prev[a]) / v_max[a] for a in axes)
         assert r["time_s"] >= t_min * (1 - 1e-6), (r, t_min)
         prev = hole
-    last = rosgraph.diagnostic_statuses(diag, "controller_node/slew")[-1][2]
-    assert last["trajectory.accepted"] == str(len(figures))
 
 
 def _traj(joints, points, stamp_ns=0):
