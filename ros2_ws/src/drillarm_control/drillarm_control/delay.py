@@ -26,7 +26,6 @@ it to predict the hydraulic force over the delay (SPEC 4.5, force law).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +34,7 @@ from drillarm_msgs_py.schema import setting
 from numba import njit
 
 from . import kernels as K
-from .eso import ModelESO, _predict
+from .eso import ModelESO, _predict, grid_index
 
 #: Upper bound of d + c, periods (a 1 kHz loop: 0.2 s; the prediction is open loop over it).
 MAX_DELAY_PERIODS = 200
@@ -81,16 +80,6 @@ class DelayParams:
 
 
 @njit(cache=True)
-def _grid_index(y, grid0, grid_step, grid_n):
-    """:meth:`ModelESO._index` (round half to even, clamped); a non-finite y takes cell 0, so a
-    broken estimate propagates as NaN to the step's finite check instead of indexing out of range."""
-    if grid_n == 1 or not math.isfinite(y):
-        return 0
-    k = int(round((y - grid0) / grid_step))
-    return min(max(k, 0), grid_n - 1)
-
-
-@njit(cache=True)
 def _buffered_drive(pv, fresh, drives, us, ws, head, n, j, pos, p1, p2):
     """Drive of buffered step j (0 = oldest) acting at position ``pos`` (4.5-3 when ``fresh``)."""
     i = (head + j) % n
@@ -111,7 +100,7 @@ def advance_delayed(pv, ad, g, grid0, grid_step, grid_n, k_eso, z_eso, zp_eso, f
     for i in range(4):
         x[i] = zp_eso[i]
     for j in range(1, n):
-        k = _grid_index(x[0], grid0, grid_step, grid_n)
+        k = grid_index(x[0], grid0, grid_step, grid_n)
         _predict(ad[k], g[k], x, _buffered_drive(pv, fresh, drives, us, ws, head, n, j, x[0], p1, p2), tmp)
         for i in range(4):
             x[i] = tmp[i]

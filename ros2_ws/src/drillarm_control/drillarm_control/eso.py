@@ -97,6 +97,18 @@ def _predict(ad, g, z, drive, zp):
         zp[i] = acc
 
 
+@njit(cache=True)
+def grid_index(y, grid0, grid_step, grid_n):
+    """Grid cell of stroke y, m, on ``grid_n`` cells from ``grid0`` every ``grid_step`` (round half to
+    even, clamped; SPEC 4.1). A non-finite y takes cell 0, so a broken estimate reaches the controller's
+    finite check as NaN instead of indexing out of range. One rule for the ESO and the delay
+    predictor's buffered steps (drillarm_control.delay)."""
+    if grid_n == 1 or not math.isfinite(y):
+        return 0
+    k = int(round((y - grid0) / grid_step))
+    return min(max(k, 0), grid_n - 1)
+
+
 class ModelESO:
     """Model-assisted discrete ESO with poles of the discretised error dynamics at exp(-w0 Ts)."""
 
@@ -119,6 +131,7 @@ class ModelESO:
         else:
             self.grid = np.array([0.5 * (model.y_min + model.y_max)])
         self.grid_step = float(self.grid[1] - self.grid[0]) if self.grid.size > 1 else 1.0
+        self._grid0 = float(self.grid[0])
         m = self.grid.size
         self._ad = np.zeros((m, 4, 4))
         self._g = np.zeros((m, 4))
@@ -137,12 +150,8 @@ class ModelESO:
         self._k = 0
 
     def _index(self, y: float) -> int:
-        """Grid cell of stroke y (round half to even, clamped); a non-finite y takes cell 0, so a
-        broken estimate reaches the controller's finite check as NaN rather than raising here."""
-        if self.grid.size == 1 or not math.isfinite(y):
-            return 0
-        k = int(round((y - self.grid[0]) / self.grid_step))
-        return min(max(k, 0), self.grid.size - 1)
+        """Grid cell of stroke y (:func:`grid_index`)."""
+        return grid_index(y, self._grid0, self.grid_step, self.grid.size)
 
     def reset(self, y: float) -> None:
         """At rest at y: z = [y, 0, 0, 0] (prior and posterior)."""
