@@ -241,13 +241,15 @@ def culprit(exc: BaseException, nodes: dict[str, object]) -> str | None:
     return by_file
 
 
-def wait_for_acks(nodes: Sequence[object], budget_s: float, interrupted: Callable[[], bool]) -> set[str]:
-    """Wait, ``budget_s`` in all, until every reliable publisher of ``nodes`` has every message
-    acknowledged by every matched reader; the topics still waiting after it (or when ``interrupted``)."""
+def wait_for_acks(publishers: Sequence[object], budget_s: float,
+                  interrupted: Callable[[], bool] = lambda: False) -> set[str]:
+    """Wait, ``budget_s`` in all, until every reliable publisher of ``publishers`` has every message
+    acknowledged by every matched reader (a dead reader never acks: one budget for all); the topics
+    still waiting after it (or when ``interrupted``)."""
     from rclpy.duration import Duration
 
     end = time.monotonic() + budget_s
-    pending = [pub for node in nodes for pub in node.publishers]
+    pending = list(publishers)
     while pending and time.monotonic() < end and not interrupted():
         pending = [pub for pub in pending
                    if not pub.wait_for_all_acked(Duration(nanoseconds=int(ACK_SLICE_S * 1e9)))]
@@ -368,7 +370,8 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
         for _, node in built:
             code = code or int(getattr(node, "exit_code", 0))
         if rclpy.ok() and code == 0:  # (a node that refused to run or failed has nothing to deliver)
-            late = wait_for_acks([node for _, node in built], ACK_WAIT_S, lambda: len(stop) >= 2)
+            late = wait_for_acks([pub for _, node in built for pub in node.publishers], ACK_WAIT_S,
+                                 lambda: len(stop) >= 2)
             if late:
                 log.warning(f"not every reader acknowledged the last messages within {ACK_WAIT_S:g} s: "
                             f"{', '.join(sorted(late))}")

@@ -63,6 +63,7 @@ from drillarm_msgs_py.node_support import (
     declare_realtime,
     group_update,
     run_nodes,
+    wait_for_acks,
 )
 from drillarm_msgs_py.timing import DelayStats
 from drillarm_msgs_py.types import GROUND_TRUTH_FIELDS, MESSAGE_TYPES
@@ -70,7 +71,6 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 
 from .command_gate import CommandGate, Verdict
@@ -573,12 +573,9 @@ class PlantNode(Node):
             # is left to simulate): the node exits rather than stay alive without samples.
             # reliable delivery of the last samples before the process goes (acks ride on the DDS
             # heartbeat, so this takes up to a heartbeat period, ~3 s with Fast DDS defaults)
-            end = time.monotonic() + ACK_WAIT_S  # one budget for all (a dead subscriber never acks)
-            for pub in self._all_publishers():
-                left = max(end - time.monotonic(), 0.01)
-                if not pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))):
-                    self.get_logger().warning(f"{pub.topic_name}: not every subscriber acknowledged the "
-                                              f"last messages within {ACK_WAIT_S:g} s")
+            for topic in sorted(wait_for_acks(self._all_publishers(), ACK_WAIT_S)):
+                self.get_logger().warning(f"{topic}: not every subscriber acknowledged the last messages "
+                                          f"within {ACK_WAIT_S:g} s")
             self.done = True
 
     def _all_publishers(self):
