@@ -429,12 +429,13 @@ def splice(timeline: Timeline, traj: AxisTrajectory, now_ns: int, limits: AxisLi
                       for t, p in zip(abs_ns, traj.points, strict=True) if t > now_ns)
         pieces = None
         for j in range(len(later)):
-            cand = _pieces_from(AxisTrajectory(traj.joint, now_ns, later[j:]), now_ns, here)
+            # the lead-in to point j depends on that point alone: build the rest only for the one taken
+            lead_in = _pieces_from(AxisTrajectory(traj.joint, now_ns, later[j:j + 1]), now_ns, here)[0]
             try:
-                check_segments(traj.joint, [cand[0].segment], limits)
+                check_segments(traj.joint, [lead_in.segment], limits)
             except TrajectoryRefused:
                 continue   # that point comes too soon for the limits: the next one
-            pieces = cand
+            pieces = _pieces_from(AxisTrajectory(traj.joint, now_ns, later[j:]), now_ns, here)
             break
         if pieces is None:   # none in time: a move within the limits to the last point (at rest)
             seg = plan_move(now_s, here, final, limits)
