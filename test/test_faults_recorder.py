@@ -78,12 +78,14 @@ def test_recorder_killed_and_restarted(tmp_path, ros_domain):
         rec.kill()
         killed = run.bag("bag")
         before = _digest(killed)
+        # (all three at once: they are independent, and start-up beside the loop's SCHED_FIFO processes is
+        # slow: the new ones came up 11 s after the kill when started after the refused one)
         same = run.start_recorder(name="bag", key="rec_same")
+        r1 = run.start_recorder(name="", key="rec_auto1")
+        r2 = run.start_recorder(name="", key="rec_auto2")
         assert same.wait(120) == 2, run.logs()
         assert "exists already" in same.output() and "refusing to overwrite" in same.output()
         assert _digest(killed) == before, "the killed bag was touched"
-        r1 = run.start_recorder(name="", key="rec_auto1")
-        r2 = run.start_recorder(name="", key="rec_auto2")
         for r in (r1, r2):
             assert r.wait_for_output(f"recording {len(topics.all_topics())} topics", 120), run.logs()
         plant_rc = run.procs["plant"].wait(PLANT_END_S)

@@ -150,19 +150,26 @@ def _plant_periods(diag) -> int:
     return int(st[-1][2]["periods"]) if st else 0
 
 
-class _BagTruth:
-    """Ground truth of the run from the recorder's bag, read after the nodes have stopped: position per
-    axis against the plant's stamps (ns)."""
+class _Truth:
+    """Ground truth of the run: position per axis against the plant's stamps (ns), from a recorder's bag
+    read after the nodes have stopped (realtime) or from the messages this process took live (lockstep)."""
 
-    def __init__(self, bag: Path, axes):
+    def __init__(self, series: dict[str, tuple[np.ndarray, list]]):
+        self.t, self.y = {}, {}
+        for a, (st, msgs) in series.items():
+            order = np.argsort(st, kind="stable")
+            self.t[a] = np.asarray(st)[order]
+            self.y[a] = np.array([cv.named_vector_values(msgs[i])["position"] for i in order])
+
+    @classmethod
+    def from_bag(cls, bag: Path, axes) -> _Truth:
         from faultkit import raw_series
 
-        self.t, self.y = {}, {}
-        for a in axes:
-            st, _, msgs = raw_series(bag, topics.ground_truth(a))
-            order = np.argsort(st, kind="stable")
-            self.t[a] = st[order]
-            self.y[a] = np.array([cv.named_vector_values(msgs[i])["position"] for i in order])
+        return cls({a: (st, msgs) for a in axes for st, _, msgs in [raw_series(bag, topics.ground_truth(a))]})
+
+    @classmethod
+    def from_messages(cls, msgs: dict[str, list]) -> _Truth:
+        return cls({a: (np.array([_stamp(m) for m in ms], dtype=np.int64), ms) for a, ms in msgs.items()})
 
     def at(self, a: str, ns: int) -> float:
         """The true position of the first sample stamped at or after ``ns``."""
@@ -187,20 +194,27 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_
     sc = load_scenario("bolt_pattern")
     sp = sc.sensor_params()
     axes = ("slew", "pitch")
-    # live: only the 10 Hz topics (the ground truth is judged from the recorder's bag afterwards)
     status = {a: graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
               for a in axes}
     diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
-    rec = start_node("drillarm_bringup", "recorder_node",
-                     {"out_dir": str(tmp_path), "name": "bag", "axes": list(axes), "mode": mode})
+    # The ground truth (2,000 messages a second): realtime from a recorder's bag after the run, because this
+    # Python process, taking it live beside the SCHED_FIFO nodes, stopped receiving anything in 4 of 7 runs
+    # (README, Known limitations); lockstep live (no stall seen there; with a recorder the lockstep case
+    # took 74 s of a fresh-clone run's two-worker phase, against 45-48 s live before)
+    live_truth = ({a: graph.collect(topics.ground_truth(a), MESSAGE_TYPES["ground_truth"], qos.LOOP)
+                   for a in axes} if mode == "lockstep" else None)
+    rec = (None if live_truth is not None else
+           start_node("drillarm_bringup", "recorder_node",
+                      {"out_dir": str(tmp_path), "name": "bag", "axes": list(axes), "mode": mode}))
     ctrl = start_node("drillarm_control", "controller_node", {"controller": "pltv_mpc", "clock_mode": mode})
+    nodes = [p for p in (ctrl, rec) if p is not None]
     assert graph.wait_for_publishers([topics.valve_current(a) for a in axes], 1, 180,
-                                     alive=[ctrl, rec]), ctrl.output()
+                                     alive=nodes), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "bolt_pattern", "clock_mode": mode, "duration_s": 200.0,
-                        "play_reference": False, "wait_for_subscribers": 2, "wait_for_truth_subscribers": 1,
-                        "lockstep_timeout_s": 30.0})
-    nodes = [ctrl, plant, rec]
+                        "play_reference": False, "wait_for_subscribers": len(nodes),
+                        "wait_for_truth_subscribers": 1, "lockstep_timeout_s": 30.0})
+    nodes = [plant, *nodes]   # (stopped in this order: the recorder gets every sample the plant sent)
     # running, holding its position: the status is published on change, the plant's diagnostics periodically
     assert graph.spin_until(lambda: all(status[a] for a in axes) and _plant_periods(diag) >= 200, 300,
                             alive=nodes), plant.output()
@@ -211,11 +225,19 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_
         return (_shortfall(diag, axes, ctrl.output())
                 or (_reception_stall(diag) if plant.running() else ""))
 
-    def stop_and_read() -> _BagTruth:
-        for p in nodes:   # the plant first: the recorder then closes a bag with every sample it got
+    def read_truth(until_ns: int | None = None) -> _Truth:
+        """The ground truth so far (lockstep: once it has come up to ``until_ns``), or after the stop."""
+        if live_truth is not None:
+            if until_ns is not None:
+                def there() -> bool:
+                    return all(ms and _stamp(ms[-1]) >= until_ns for ms in live_truth.values())
+                assert graph.spin_until(there, 120, alive=nodes), \
+                    {a: _stamp(ms[-1]) for a, ms in live_truth.items()}
+            return _Truth.from_messages(live_truth)
+        for p in nodes:
             p.stop()
         assert rec.returncode == 0, rec.output()
-        return _BagTruth(tmp_path / "bag", axes)
+        return _Truth.from_bag(tmp_path / "bag", axes)
 
     tol = {a: default_motion(a).position_tolerance for a in axes}   # (not set: the default)
     # the sensor's own error on top of the tolerance: resolution (one count) plus 5 sigma of noise
@@ -261,7 +283,7 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_
         if not arrived(i, n_status):
             short = not_judged() if mode == "realtime" else ""
             last = {a: _status(status[a][-3:]) for a in axes}
-            truth = stop_and_read()
+            truth = read_truth()
             for a in axes:   # safety whatever the machine: no runaway off the path to the hole, any sample
                 y = truth.between(a, t_sent)
                 lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
@@ -279,7 +301,7 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_
         prev_goal = hole
     last = rosgraph.diagnostic_statuses(diag, "controller_node/slew")[-1][2]
     assert last["trajectory.accepted"] == str(len(reached))
-    truth = stop_and_read()
+    truth = read_truth(max(ns for _, _, t_in_ax, _ in reached for ns in t_in_ax.values()))
     figures = []
     for i, hole, t_in_ax, time_s in reached:
         row = {"hole": i, "time_s": time_s}
