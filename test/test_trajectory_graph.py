@@ -177,11 +177,9 @@ class _Truth:
         assert i < self.t[a].size, (a, ns, int(self.t[a][-1]))
         return float(self.y[a][i])
 
-    def between(self, a: str, ns0: int, ns1: int | None = None) -> np.ndarray:
-        m = self.t[a] >= ns0
-        if ns1 is not None:
-            m &= self.t[a] <= ns1
-        return self.y[a][m]
+    def since(self, a: str, ns0: int) -> np.ndarray:
+        """The true positions of the samples stamped at or after ``ns0``."""
+        return self.y[a][self.t[a] >= ns0]
 
 
 def _goal(positions: dict[str, float]):
@@ -285,7 +283,7 @@ def test_bolt_pattern_holes_as_goals_one_at_a_time(start_node, graph, mode, tmp_
             last = {a: _status(status[a][-3:]) for a in axes}
             truth = read_truth()
             for a in axes:   # safety whatever the machine: no runaway off the path to the hole, any sample
-                y = truth.between(a, t_sent)
+                y = truth.since(a, t_sent)
                 lo, hi = min(prev_goal[a], hole[a]), max(prev_goal[a], hole[a])
                 assert y.size and lo - RUNAWAY_BOUND[a] <= y.min() and y.max() <= hi + RUNAWAY_BOUND[a], \
                     (a, y.min(initial=np.nan), y.max(initial=np.nan), prev_goal[a], hole[a])
