@@ -307,9 +307,11 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
             rep = realtime.apply(settings)
             for w in rep.warnings:
                 log.warning(f"real-time setting refused: {w}")
-            log.info(f"real-time settings: {rep.summary()}")
+            # the environment warnings come before the summary line, so that a reader who waits for the
+            # summary (the tests, a supervisor) has seen every warning of the start by then
             for w in realtime.environment_warnings():
                 log.warning(w)
+            log.info(f"real-time settings: {rep.summary()}")
         ex = EventsExecutor()
         for node in nodes.values():
             ex.add_node(node)
