@@ -329,7 +329,7 @@ def _traj(joints, points, stamp_ns=0):
     return cv.trajectory_msg(stamp_ns, joints, points)
 
 
-def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
+def test_refusals_replacement_and_disable_through_the_node(start_node, graph, tmp_path):
     """paper_slew in lockstep. Bad trajectories during the first hold are refused with their reasons
     and change nothing (commands bit for bit those of the offline loop); a good one replaces the move
     in its middle (continuous reference, du within the limit); motion disabled mid-move stops the
@@ -338,13 +338,20 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     sc = load_scenario("paper_slew")
     lim = default_motion(a)
     status = graph.collect(topics.trajectory_status(a), MESSAGE_TYPES["trajectory_status"], qos.STATUS)
-    cmd = graph.collect(topics.valve_current(a), MESSAGE_TYPES["valve_current"], qos.LOOP)
-    refs = graph.collect(topics.reference(a), MESSAGE_TYPES["reference"], qos.LOOP)
-    sens = graph.collect(topics.sensor(a), MESSAGE_TYPES["sensor"], qos.LOOP)
+    diag = graph.collect(topics.DIAGNOSTICS, MESSAGE_TYPES["diagnostics"], qos.DIAGNOSTICS)
+    # The commands and references (1 kHz each) are judged from a recorder's bag after the run, wired as
+    # the launcher wires it (the controller's outputs matched by the recorder before it takes samples; the
+    # plant waits for both): this process takes only the status and /diagnostics (10 Hz of plant time)
+    # live. Taking three 1 kHz topics live, it fell so far behind on a loaded machine (stress-ng --cpu 1)
+    # that it processed the enable service's answer after its 30 s wait, though the controller had
+    # disabled motion at once.
+    rec = start_node("drillarm_bringup", "recorder_node",
+                     {"out_dir": str(tmp_path), "name": "bag", "axes": [a], "mode": "lockstep"})
     ctrl = start_node("drillarm_control", "controller_node",
                       {**scenario_controller_params("paper_slew"), "controller": "pltv_mpc",
+                       "wait_for_subscribers": 1,
                        "trajectory.max_age_s": 0.5})   # the machine's default, not a scenario replay's
-    assert graph.wait_for_publishers([topics.valve_current(a)], 1, 180, alive=[ctrl]), ctrl.output()
+    assert graph.wait_for_publishers([topics.valve_current(a)], 1, 180, alive=[ctrl, rec]), ctrl.output()
     # The plant runs until the disabled stop has been judged, then it is stopped (below): the operator's
     # actions go over DDS and a service on the wall clock while lockstep runs on, so the sample at which
     # each one takes effect is read from the run, not assumed (a loaded machine answered the disable
@@ -352,10 +359,10 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "paper_slew", "duration_s": 40.0, "exit_at_end": True,
                         "wait_for_subscribers": 2, "lockstep_timeout_s": 30.0})
-    now_ns = lambda: cv.stamp_to_ns(sens[-1].header.stamp) if sens else 0  # noqa: E731
+    now_ns = lambda: _plant_periods(diag) * PERIOD_NS  # noqa: E731   (the plant's time, to 0.1 s)
 
     def at(t_s: float) -> None:
-        assert graph.spin_until(lambda: now_ns() >= t_s * S, 300, alive=[ctrl, plant]), plant.output()
+        assert graph.spin_until(lambda: now_ns() >= t_s * S, 300, alive=[ctrl, plant, rec]), plant.output()
 
     y0 = sc.axes[a].initial
     bad = [  # (message, reason in the refusal)
@@ -395,6 +402,13 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
     at(max(t_dis + t_stop + 0.3, now_ns() / S + 0.3))
     assert plant.interrupt() == 0, plant.output()   # as Ctrl-C ends it
     graph.spin_for(0.5)
+    ctrl.stop()
+    rec.stop()   # (after the controller: the bag has every command it sent)
+    assert rec.returncode == 0, rec.output()
+    from faultkit import raw_series
+
+    st_cmd, _, cmd = raw_series(tmp_path / "bag", topics.valve_current(a))
+    st_ref, _, refs = raw_series(tmp_path / "bag", topics.reference(a))
 
     reasons = [v["last_refusal"] for _, _, v in _status(status)]
     for _, why in bad:
@@ -404,9 +418,9 @@ def test_refusals_replacement_and_disable_through_the_node(start_node, graph):
 
     n = min(len(cmd), len(refs))
     assert n >= int((t_dis + t_stop + 0.3) * 1e3), (n, t_dis)
-    stamps = [cv.stamp_to_ns(m.header.stamp) for m in cmd[:n]]
+    stamps = st_cmd[:n].tolist()
     assert stamps == [k * PERIOD_NS for k in range(n)]
-    assert [cv.stamp_to_ns(m.header.stamp) for m in refs[:n]] == stamps
+    assert st_ref[:n].tolist() == stamps
     u = np.array([cv.valve_current_value(m) for m in cmd[:n]])
     r = np.array([cv.reference_values(m)[0] for m in refs[:n]])
     # nothing of the refused trajectories was applied: bit for bit the offline loop up to the replacement
