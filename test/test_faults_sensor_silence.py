@@ -41,9 +41,9 @@ def test_sensor_silent_200ms_realtime(tmp_path, ros_domain):
                                    "fault.sensor_silence.duration_s": DUR})
         assert run.wait_exit("plant", 300) == 0, run.logs()
         assert "FAULT INJECTION on: slew position sensor silent" in plant.output()
-        ctrl_log = run.procs["controller"].output()
     finally:
         run.stop_all()
+    ctrl_log = run.procs["controller"].output()   # (after its exit: the whole log)
     bag = run.bag()
     data = load(bag)
     shortfall = realtime_shortfall(bag, data.axes)  # '' when the machine ran the loop in real time

@@ -86,8 +86,12 @@ def test_realtime_plant_exits_at_the_end_after_every_sample(start_node, graph):
                         "wait_for_truth_subscribers": 1})
     assert graph.spin_until(lambda: not plant.running(), 300, alive=[ctrl]), plant.output()
     assert plant.returncode == 0, plant.output()
-    graph.spin_for(0.5)
     assert "scenario end: 2000 periods" in plant.output()
+    # the plant exits once its readers have acknowledged every sample (they are in this process's reader
+    # queue then): wait until this process has taken them, however far behind a loaded machine left it
+    assert graph.spin_until(lambda: len(truth) >= 2000 and _plant_status(diag)[-1:]
+                            and _plant_status(diag)[-1]["mode"] == "ended", 60), len(truth)
+    graph.spin_for(0.2)   # (a sample beyond the end would show here)
     # every period up to the end was published (stamps on the 1 ms grid from the origin), then it exited
     st = _plant_status(diag)
     origin = int(st[0]["stamp_origin_ns"])

@@ -204,7 +204,6 @@ def test_start_up_holds_the_measured_position_until_a_trajectory_comes(start_nod
 
 def test_realtime_plant_and_controller_track_a_step(start_node, graph):
     truth = graph.collect(topics.ground_truth("slew"), MESSAGE_TYPES["ground_truth"], qos.LOOP)
-    graph.collect(topics.sensor("slew"), MESSAGE_TYPES["sensor"], qos.LOOP)
     ctrl = start_node("drillarm_control", "controller_node",
                       {**scenario_controller_params("step_slew"), "controller": "pltv_mpc",
                        "clock_mode": "realtime",
@@ -212,10 +211,13 @@ def test_realtime_plant_and_controller_track_a_step(start_node, graph):
     assert graph.wait_for_publishers([topics.valve_current("slew")], 1, 180, alive=[ctrl]), ctrl.output()
     plant = start_node("drillarm_plant", "plant_node",
                        {"scenario": "step_slew", "clock_mode": "realtime", "duration_s": 2.0,
-                        "exit_at_end": True, "wait_for_subscribers": 2})
+                        "exit_at_end": True, "wait_for_truth_subscribers": 1})
     assert graph.spin_until(lambda: not plant.running(), 120, alive=[ctrl]), plant.output()
-    graph.spin_for(0.5)
     assert plant.returncode == 0
+    # the plant exits once its readers have acknowledged every sample (they are in this process's reader
+    # queue then): wait until this process has taken them, however far behind a loaded machine left it
+    assert graph.spin_until(lambda: len(truth) >= 2000, 60), len(truth)
+    graph.spin_for(0.2)   # (a sample beyond the end would show here)
     y = [cv.named_vector_values(m)["position"] for m in truth]
     stamps = [cv.stamp_to_ns(m.header.stamp) for m in truth]
     assert len(y) == 2000 and all(b - a == PERIOD_NS for a, b in zip(stamps, stamps[1:], strict=False))
