@@ -142,7 +142,11 @@ def test_lockstep_nan_and_stale_input_give_zero_and_error_then_resume(start_node
     assert all(x > 0 for x in u[61:100])               # resumed after re-initialisation
     assert u[100] == 0.0                               # incomplete sample set: answered 0 A after the timeout
     assert all(x > 0 for x in u[102:150])
-    graph.spin_for(1.5)
+    # the controller's diagnostics come once a second (wall) in lockstep: the second one from now was
+    # made after the last answer, whatever a loaded machine delays
+    n_diag = len(rosgraph.diagnostic_statuses(fp.diag, "controller_node/slew"))
+    assert graph.spin_until(lambda: len(rosgraph.diagnostic_statuses(fp.diag, "controller_node/slew"))
+                            >= n_diag + 2, 60, alive=[ctrl]), ctrl.output()
     st = rosgraph.diagnostic_statuses(fp.diag, "controller_node/slew")
     errors = [msg for lv, msg, _ in st if lv == ERROR]
     assert any("non-finite measurement" in msg for msg in errors), errors

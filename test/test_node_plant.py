@@ -73,8 +73,11 @@ def run_lockstep(start_node, graph, policy, axes=("slew", "pitch"), tag="plant",
     p = start_node("drillarm_plant", "plant_node", plant_params(**params), tag=tag)
     n = int(round(plant_params(**params)["duration_s"] / 1e-3))
     assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
-    graph.spin_for(0.3)
     assert p.returncode == 0, p.output()
+    # the plant exits once its readers have acknowledged every sample: wait until this process has taken
+    # them (the ground truth can lag the samples it answers), then a little for any beyond the end
+    graph.spin_until(lambda: all(len(r.truth[a]) >= n for a in axes), 60)
+    graph.spin_for(0.2)
     for a in axes:
         assert len(r.truth[a]) == n, f"{a}: {len(r.truth[a])} ground-truth samples, expected {n}"
         assert [ns for ns, _ in r.sensor[a]] == [k * PERIOD_NS for k in range(n)]
@@ -155,8 +158,9 @@ def test_lockstep_controller_lost_centres_valve_free_runs_and_resumes(start_node
                    plant_params(scenario="step_slew", duration_s=0.8, lockstep_timeout_s=0.5,
                                 watchdog_timeout_s=2.0))
     assert graph.spin_until(lambda: not p.running(), 240), "plant did not finish"
-    graph.spin_for(0.3)
     assert p.returncode == 0
+    graph.spin_until(lambda: len(r.truth["slew"]) >= 800, 60)   # (taken by this process: see run_lockstep)
+    graph.spin_for(0.2)
     assert "controller lost" in p.output()
     # Lockstep resumes when an answer to the current sample arrives before the next free-run tick (1 ms):
     # that is the test process's wall-clock latency, so it is reported, not asserted (SPEC 9.2); a

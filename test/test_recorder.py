@@ -85,17 +85,31 @@ def pubgraph(domain):
     rclpy.shutdown(context=ctx)
 
 
-def wait_matched(node, rec: RecorderProcess, timeout: float = 20.0) -> None:
-    """Until this recorder (its ``<name>_io`` node) subscribes to every topic, plus a settle time for
-    the DDS endpoint matching that follows graph discovery."""
+def wait_matched(node, rec: RecorderProcess, pubs, timeout: float = 60.0) -> None:
+    """Until this recorder (its ``<name>_io`` node) subscribes to every topic and every publisher of
+    ``pubs`` has matched every subscription the graph shows on its topic (a VOLATILE sample published
+    before its writer has matched a reader is lost to that reader; graph discovery comes first, the
+    endpoint matching after it)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if all(any(i.node_name == rec.node_name + "_io" for i in node.get_subscriptions_info_by_topic(t))
-               for t in topics.all_topics(AXES)):
-            time.sleep(0.5)
+        infos = {t: node.get_subscriptions_info_by_topic(t) for t in topics.all_topics(AXES)}
+        seen = all(any(i.node_name == rec.node_name + "_io" for i in lst) for lst in infos.values())
+        matched = all(pubs[t].get_subscription_count() >= len(lst) for t, lst in infos.items() if t in pubs)
+        if seen and matched:
             return
         time.sleep(0.05)
-    raise AssertionError(f"{rec.node_name} subscriptions not discovered:\n{rec.log()}")
+    raise AssertionError(f"{rec.node_name} subscriptions not discovered or not matched:\n{rec.log()}")
+
+
+def wait_acked(pubs, timeout: float = 60.0) -> None:
+    """Until every reader has acknowledged every message of ``pubs`` (it is in the recorder's reader
+    queue then, and the recorder drains its queues before it closes the bag)."""
+    from rclpy.duration import Duration
+
+    end = time.monotonic() + timeout
+    for t, pub in pubs.items():
+        left = max(end - time.monotonic(), 0.0)
+        assert pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9))), f"{t}: not acknowledged"
 
 
 def sample_messages(k: int) -> dict[str, object]:
@@ -205,11 +219,11 @@ def test_record_sigint_both_readers(pubgraph, domain, tmp_path):
     node, pubs = pubgraph
     rec = RecorderProcess(tmp_path, domain, "run_a")
     rec.wait_log("recording")
-    wait_matched(node, rec)
+    wait_matched(node, rec, pubs)
     t_start = time.time_ns()
     n = 300
     sent = publish_run(pubs, range(n))
-    time.sleep(1.0)  # let the last messages arrive
+    wait_acked(pubs)
     t_end = time.time_ns()
     assert rec.stop(signal.SIGINT) == 0, rec.log()
     log = rec.log()
@@ -279,26 +293,46 @@ def test_sigterm_finalises(pubgraph, domain, tmp_path):
     node, pubs = pubgraph
     rec = RecorderProcess(tmp_path, domain, "run_term")
     rec.wait_log("recording")
-    wait_matched(node, rec)
+    wait_matched(node, rec, pubs)
     sent = publish_run(pubs, range(50))
-    time.sleep(0.5)
+    wait_acked(pubs)
     assert rec.stop(signal.SIGTERM) == 0, rec.log()
     assert (rec.bag_dir / "metadata.yaml").is_file()
     rb, counts = rosbags_messages(rec.bag_dir)
     assert counts[topics.sensor("slew")] == sent[topics.sensor("slew")] == 50
 
 
+def _streamed_counts(path) -> dict[str, int]:
+    """Messages per topic that mcap's streaming reader gets from a bag being written (complete chunks;
+    a chunk in progress ends the stream)."""
+    got: dict[str, int] = {}
+    if not path.exists():
+        return got
+    with open(path, "rb") as f:
+        try:
+            for _sch, ch, _msg in NonSeekingReader(f).iter_messages(log_time_order=False):
+                got[ch.topic] = got.get(ch.topic, 0) + 1
+        except Exception:  # noqa: BLE001 - the chunk in progress, cut off
+            pass
+    return got
+
+
 def test_sigkill_keeps_complete_chunks(pubgraph, domain, tmp_path):
     node, pubs = pubgraph
     rec = RecorderProcess(tmp_path, domain, "run_kill", chunk_size_kib=16, flush_period_s=0.3)
     rec.wait_log("recording")
-    wait_matched(node, rec)
+    wait_matched(node, rec, pubs)
     n1 = 200
     publish_run(pubs, range(n1))
-    time.sleep(1.5)  # > flush period: everything so far is in complete chunks on disk
+    wait_acked(pubs)
+    path = rec.bag_dir / "run_kill_0.mcap"
+    # everything so far in complete chunks on disk (the recorder flushes every 0.3 s; read, not assumed)
+    deadline = time.monotonic() + 60
+    while min(_streamed_counts(path).get(t, 0) for t in PERIODIC) < n1:
+        assert time.monotonic() < deadline, (_streamed_counts(path), rec.log())
+        time.sleep(0.1)
     publish_run(pubs, range(n1, n1 + 100), pace_s=0.0005)  # and a chunk in progress
     assert rec.stop(signal.SIGKILL) == -signal.SIGKILL
-    path = rec.bag_dir / "run_kill_0.mcap"
     assert not (rec.bag_dir / "metadata.yaml").exists()
     assert not is_finished(path)  # no summary / footer
     with pytest.raises(Exception):  # noqa: B017 - the seeking reader needs the footer
@@ -361,7 +395,7 @@ def test_gaps_and_late_messages_are_counted(pubgraph, domain, tmp_path):
     node, pubs = pubgraph
     rec = RecorderProcess(tmp_path, domain, "run_gaps", diagnostics_period_s=0.2)
     rec.wait_log("recording")
-    wait_matched(node, rec)
+    wait_matched(node, rec, pubs)
     skip = {10, 11, 50}
     sensor = topics.sensor("slew")
     for k in range(100):
@@ -370,7 +404,7 @@ def test_gaps_and_late_messages_are_counted(pubgraph, domain, tmp_path):
         pubs[topics.CLOCK].publish(cv.clock_msg(k * PERIOD_NS))
         time.sleep(0.002)
     pubs[sensor].publish(cv.sensor_msg("slew", 20 * PERIOD_NS, 0.0))  # a stale (late) stamp
-    time.sleep(1.0)
+    wait_acked(pubs)
     assert rec.stop(signal.SIGINT) == 0
     log = rec.log()
     assert "GAPS/LATE" in log

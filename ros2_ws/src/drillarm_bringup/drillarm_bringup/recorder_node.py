@@ -27,8 +27,10 @@ Bag: ``<out_dir>/<name>/<name>_0.mcap`` + ``metadata.yaml`` (see ``bag.py``).
   loses at most that much (plus what waited in the reader queues for the next poll, at most
   ``poll_period_s``).
 - SIGINT / SIGTERM: the messages still queued are recorded (until ``DRAIN_IDLE_S`` without
-  any, at most ``DRAIN_MAX_S``; a second signal stops at once), then the bag is finalised
-  (MCAP summary, ``metadata.yaml``) and the node exits 0.
+  any, at most ``DRAIN_MAX_S``; a second signal stops at once), then the recorder's final status
+  (its totals, gaps and late messages) goes out on /diagnostics and into the bag (its last recorder
+  status is the run's, not one from up to ``diagnostics_period_s`` before the end), then the bag is
+  finalised (MCAP summary, ``metadata.yaml``) and the node exits 0.
 - An existing bag folder is never overwritten: with an explicit ``name`` the node logs an
   error and exits with code 2; with the default name (``drillarm_<YYYYmmdd-HHMMSS>``) a taken
   name gets a suffix ``_1``, ``_2``, ... (a restarted recorder starts a new bag).
@@ -73,6 +75,8 @@ DRAIN_IDLE_S = 0.2
 """After SIGINT/SIGTERM: keep recording until no message has come for this long, s ..."""
 DRAIN_MAX_S = 3.0
 """... but at most this long, s."""
+FINAL_STATUS_ACK_S = 1.0
+"""After the drain: wait at most this long for the final status to reach the recorder's own reader, s."""
 _STAMP_LE = struct.Struct("<iI").unpack_from
 _STAMP_BE = struct.Struct(">iI").unpack_from
 
@@ -445,6 +449,14 @@ def component(cli_args: list[str] | None = None):
         while len(signals) < 2 and time.monotonic() < end and rec.bag.message_count != last:
             last = rec.bag.message_count
             spin(DRAIN_IDLE_S)
+        if len(signals) < 2 and not rec.bag.closed:
+            # the final status into the bag: acknowledged by every reader, its own included (then it is
+            # in that reader's queue), and taken
+            from rclpy.duration import Duration
+
+            rec.publish_diagnostics()
+            rec.diag_pub.wait_for_all_acked(Duration(nanoseconds=int(FINAL_STATUS_ACK_S * 1e9)))
+            rec.poll()
 
     def close() -> None:
         if "rec" in state:
