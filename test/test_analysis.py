@@ -276,12 +276,13 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
         pubs = {tp: node.create_publisher(types.MESSAGE_TYPES[types.kind_of(tp)], tp,
                                           qos.for_kind(types.kind_of(tp)))
                 for tp in topics.all_topics(("slew",))}
-        deadline = time.monotonic() + 30
+        # the recorder subscribed (graph discovery) and each publisher matched its reader (endpoint
+        # matching, after discovery): a VOLATILE message published before that is lost to it
+        deadline = time.monotonic() + 60
         while not all(any(i.node_name == "recorder_e2e_io" for i in node.get_subscriptions_info_by_topic(tp))
-                      for tp in pubs):
+                      and pub.get_subscription_count() >= 1 for tp, pub in pubs.items()):
             assert time.monotonic() < deadline, rec.output()
             time.sleep(0.05)
-        time.sleep(0.5)
         for j in range(n):
             ns = j * TS_NS
             pubs[topics.CLOCK].publish(cv.clock_msg(ns))
@@ -297,7 +298,10 @@ def test_recorded_run_scores_like_its_signals(tmp_path, ros_domain):
                     "controller_node/slew", "drillarm/slew", "WARN" if j == 299 else "OK", st,
                     {"controller_status": st, "solve_time_s": 1e-5})]))
             time.sleep(0.002)
-        time.sleep(1.0)
+        from rclpy.duration import Duration
+
+        for tp, pub in pubs.items():   # every message in the recorder's reader queue (it drains them)
+            assert pub.wait_for_all_acked(Duration(seconds=60)), tp
     finally:
         node.destroy_node()
         rclpy.shutdown(context=ctx)

@@ -89,7 +89,13 @@ def test_killed_recorder_bag_is_repaired(tmp_path, ros_domain):
         run.start_controller()
         run.start_plant()
         run.wait_started()
-        time.sleep(2.0)  # > flush_period_s (1 s): at least one flushed chunk of the run
+        # more than 500 messages of the run in complete chunks on disk (the recorder flushes every
+        # flush_period_s, 1 s: read, not assumed)
+        src = run.bag("bag") / "bag_0.mcap"
+        deadline = time.monotonic() + 120
+        while not (src.exists() and sum(_streamed(src).values()) > 500):
+            assert time.monotonic() < deadline and rec.running(), run.logs()
+            time.sleep(0.2)
         rec.kill()
     finally:
         run.stop_all()
