@@ -131,6 +131,8 @@ class EsoMpcController:
         self.supervisor.reset(float(position), self.supervisor.hydraulic_force(self._p1, self._p2))
         self.u = 0.0          # effective current of the last period, A
         self.i = 0.0          # commanded current of the last period, A
+        self._u_eff = 0.0     # the valve's effective current of the last command, A (held periods)
+        self._w_first = 0.0   # its friction feedforward term w_1 (held periods; x3' units)
         self.r_prev: float | None = None
         self.dropouts = 0
         self.dropouts_in_row = 0
@@ -220,6 +222,7 @@ class EsoMpcController:
         self.u = float(fin[FIN_U])
         u_eff = fin[FIN_U_EFF]
         b = fin[FIN_B]
+        self._u_eff, self._w_first = float(u_eff), float(w_seq[0])
         if delayed:
             eso.push_command(float(u_eff), float(w_seq[0] + fin[FIN_W_FRIC]))
         if self._n_delay:
@@ -236,6 +239,34 @@ class EsoMpcController:
         d.set_z(z)
         d.solve_time_s = time.perf_counter() - t0
         return i
+
+    def hold(self, periods: int) -> None:
+        """The plant held the last command for ``periods`` periods whose samples were not answered
+        (real time: skipped samples; SPEC 9.3). The estimator runs over them as over dropouts,
+        without a correction and with the held command's drive, so the next step's estimate is
+        for its own sample time, not ``periods`` periods behind it. The MPC plan is kept; the
+        friction sequence's previous reference is dropped (it is older than one period)."""
+        if periods <= 0 or self.steps == 0:
+            return
+        pv, eso = self.model.pv, self.eso
+        p1, p2, u_eff = self._p1, self._p2, self._u_eff
+        at_state = self.friction.at_state
+        for _ in range(int(periods)):
+            if self._n_delay:
+                z = eso.skip_correction_at(p1, p2)
+                w_fric = K.friction_accel_term(pv, z[1], z[2]) if at_state else 0.0
+                eso.push_command(u_eff, self._w_first + w_fric)
+                y = float(z[0])
+                w_s = K.model_xi(pv, y, p1, p2) + K.stuck_disturbance(pv, p1, p2)
+                self._force_drives.push(K.model_b(pv, y, p1, p2, u_eff) * u_eff + w_s)
+            else:
+                z = eso.skip_correction()
+                y = float(z[0])
+                w = K.model_xi(pv, y, p1, p2) + self._w_first
+                if at_state:
+                    w += K.friction_accel_term(pv, z[1], z[2])
+                eso.predict(K.model_b(pv, y, p1, p2, u_eff), u_eff, w)
+        self.r_prev = None
 
     @staticmethod
     def _no_qp(d: StepDiagnostics) -> None:

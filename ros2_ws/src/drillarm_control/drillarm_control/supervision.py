@@ -19,9 +19,12 @@ One :meth:`AxisSupervisor.step` per sample set answered:
    controller: the controller is re-initialised from the current measurement (bumpless restart:
    u starts from 0 A, rate-limited by du_max) and counted as a reset; leaving a bad state is an
    event.
-5. The controller step; its solve time is summed, and in lockstep a solve longer than the period
-   is a deadline miss (in real time the node counts misses from the response time). A non-finite
-   u is replaced by 0 A and counted.
+5. Samples skipped since the controller's last step (real time: it answers the newest sample and
+   drops those that came while it was busy), up to ``MAX_HELD_PERIODS``: the controller's model
+   runs over them with the command the plant held (``hold``, where the controller has one: ESO +
+   MPC; SPEC 9.3). Then the controller step; its solve time is summed, and in lockstep a solve
+   longer than the period is a deadline miss (in real time the node counts misses from the
+   response time). A non-finite u is replaced by 0 A and counted.
 
 Events are handed to the node's listener at the moment they happen (the node logs them and
 publishes /diagnostics then, with the counters of that moment) and returned in the
@@ -50,6 +53,13 @@ PRESSURE_RANGE_PA = (-10.0e6, 50.0e6)
 """Plausible chamber-pressure readings, Pa: up to twice the 25 MPa transducer range of SPEC 2.6;
 below 0 because the plant model has no cavitation (a locked actuator pulled by its load reads a
 negative chamber pressure), so only far below 0 is a broken line."""
+
+
+MAX_HELD_PERIODS = 20
+"""At most this many skipped samples are run over with the held command before the next step (SPEC
+9.3). A loop on a busy machine skips 1-3 in a row; a longer gap is a stall the plant's watchdog may
+have ended by centring the valve, so the held command is no longer known and the estimator goes on
+from where it was."""
 
 
 class InputFault(Enum):
@@ -165,6 +175,7 @@ class AxisSupervisor:
         """The current bad-input state (None: good)."""
         self.counters = AxisCounters()
         self.last_diag: StepDiagnostics | None = None   # the controller's record once it has stepped
+        self._stepped_ns: int | None = None   # the sample time of the controller's last step, ns
         """The controller's diagnostics after its latest step."""
         self.last_u = 0.0
         """The latest command, A."""
@@ -252,7 +263,12 @@ class AxisSupervisor:
                 if self.fault is not None:
                     self.fault = None
                     emit(Event(EventKind.RECOVERED))
+            elif self._stepped_ns is not None and self.period_ns > 0:
+                held = (t_ref_ns - self._stepped_ns) // self.period_ns - 1
+                if 0 < held <= MAX_HELD_PERIODS and hasattr(self.ctrl, "hold"):
+                    self.ctrl.hold(held)   # the samples in between were skipped (SPEC 9.3)
             u = self.ctrl.step(y, p1, p2, ref)
+            self._stepped_ns = t_ref_ns
             d = self.ctrl.diagnostics
             self.last_diag = d
             st = d.solve_time_s
