@@ -87,3 +87,48 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
     short = [f"{d} ms: {res[d]['realtime_shortfall']}" for d in (0, 2) if res[d]["realtime_shortfall"]]
     if short:
         pytest.skip("; ".join(short))
+
+
+COMPENSATED = (5, 10)
+"""Sensor delays (periods) run with a controller that knows them (``delay.measurement_periods``)."""
+GOAL = {"slew": 5e-5, "pitch": 2e-5}
+"""The paper's accuracy, rad / m (the delay acceptance's goal): a hold whose peak-to-peak exceeds twice
+this is a limit cycle, and a settled axis ends within it (fault_move's sensors are ideal, so the
+sensor's resolution adds nothing)."""
+
+
+def test_sensor_latency_compensated_realtime(tmp_path, monkeypatch):
+    """The delay-compensating controller (SPEC 4.5) in real time: 5 ms of sensor delay settles in the
+    final hold, without a limit cycle, where the machine ran the loop (safety asserted always). 10 ms
+    is reported: on the wall clock slew keeps a limit cycle of 1-2 mrad there (README, Sensor and
+    transport delay), where offline it settles."""
+    scn = write_scenario(tmp_path, duration_s=4.5)
+    res: dict[int, dict] = {}
+    with rosgraph.lease_domain() as lease:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        for d in COMPENSATED:
+            spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="realtime",
+                           out_dir=tmp_path / f"comp_{d}", progress=False,
+                           plant_params={"sensors.delay_periods": d},
+                           controller_params={f"{a}.delay.measurement_periods": d for a in ("slew", "pitch")})
+            bag = run_graph(spec)
+            run = load_run(bag)
+            s = score_run(run)
+            out: dict = {"realtime_shortfall": realtime_shortfall(bag, run.axes)}
+            for a, ax in run.axes.items():
+                assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
+                hold, end = ax.t >= T_MOVE_END + 0.3, float(ax.t[-1])
+                out[a] = {"MEAE": s["axes"][a]["MEAE"], "hold_pp": float(np.ptp(ax.y[hold])),
+                          "end_abs_error": float(np.max(_tail(ax, end - 0.3, end + 1e-9)))}
+            res[d] = out
+    record_figure("sensor_latency_compensated",
+                  "sensor delay 5 / 10 ms, controller told the delay (realtime)",
+                  "delayed ESO + prediction over the delay (SPEC 4.5); 5 ms settles in the final hold",
+                  {f"{d}ms": r for d, r in res.items()})
+    if res[5]["realtime_shortfall"]:
+        pytest.skip(f"5 ms: {res[5]['realtime_shortfall']}")
+    for a in ("slew", "pitch"):
+        f = res[5][a]
+        assert f["hold_pp"] < 2.0 * GOAL[a], (a, f)
+        assert f["end_abs_error"] < GOAL[a], (a, f)
