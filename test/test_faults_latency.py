@@ -11,6 +11,9 @@ On the wall clock of a loaded 2-core machine the slew axis can keep a limit cycl
 even at 2 ms (1-2 periods of transport delay add to the sensor delay) while the offline
 simulation with the same delay settles: that is a tracking-quality figure (benchmarks, README),
 not a safety property.
+
+Then the same scenario with 5 and 10 ms and the shipped PSO-tuned controller told the delay (SPEC
+4.5): both axes settle in the final hold where the machine ran the loop.
 """
 from __future__ import annotations
 
@@ -91,6 +94,8 @@ def test_sensor_latency_realtime(tmp_path, monkeypatch):
 
 COMPENSATED = (5, 10)
 """Sensor delays (periods) run with a controller that knows them (``delay.measurement_periods``)."""
+COMPENSATED_CONTROLLER = "pltv_mpc"
+"""The shipped default, PSO-tuned."""
 GOAL = {"slew": 5e-5, "pitch": 2e-5}
 """The paper's accuracy, rad / m (the delay acceptance's goal): a hold whose peak-to-peak exceeds twice
 this is a limit cycle, and a settled axis ends within it (fault_move's sensors are ideal, so the
@@ -98,17 +103,17 @@ sensor's resolution adds nothing)."""
 
 
 def test_sensor_latency_compensated_realtime(tmp_path, monkeypatch):
-    """The delay-compensating controller (SPEC 4.5) in real time: 5 ms of sensor delay settles in the
-    final hold, without a limit cycle, where the machine ran the loop (safety asserted always). 10 ms
-    is reported: on the wall clock slew keeps a limit cycle of 1-2 mrad there (README, Sensor and
-    transport delay), where offline it settles."""
+    """The delay-compensating controller (SPEC 4.5) in real time, the shipped PSO-tuned set told the
+    delay: with 5 and 10 ms of sensor delay both axes settle in the final hold, without a limit cycle,
+    where the machine ran the loop (safety asserted always). (The paper-optimum set the other fault
+    tests run keeps a 1 mrad slew limit cycle at 10 ms on this scenario, offline too: README.)"""
     scn = write_scenario(tmp_path, duration_s=4.5)
     res: dict[int, dict] = {}
     with rosgraph.lease_domain() as lease:
         monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         for d in COMPENSATED:
-            spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="realtime",
+            spec = RunSpec(scenario=str(scn), controller=COMPENSATED_CONTROLLER, mode="realtime",
                            out_dir=tmp_path / f"comp_{d}", progress=False,
                            plant_params={"sensors.delay_periods": d},
                            controller_params={f"{a}.delay.measurement_periods": d for a in ("slew", "pitch")})
@@ -124,11 +129,13 @@ def test_sensor_latency_compensated_realtime(tmp_path, monkeypatch):
             res[d] = out
     record_figure("sensor_latency_compensated",
                   "sensor delay 5 / 10 ms, controller told the delay (realtime)",
-                  "delayed ESO + prediction over the delay (SPEC 4.5); 5 ms settles in the final hold",
-                  {f"{d}ms": r for d, r in res.items()})
-    if res[5]["realtime_shortfall"]:
-        pytest.skip(f"5 ms: {res[5]['realtime_shortfall']}")
-    for a in ("slew", "pitch"):
-        f = res[5][a]
-        assert f["hold_pp"] < 2.0 * GOAL[a], (a, f)
-        assert f["end_abs_error"] < GOAL[a], (a, f)
+                  "delayed ESO + prediction over the delay (SPEC 4.5), tuned set; both settle in the "
+                  "final hold", {f"{d}ms": r for d, r in res.items()})
+    judged = [d for d in COMPENSATED if not res[d]["realtime_shortfall"]]
+    for d in judged:
+        for a in ("slew", "pitch"):
+            f = res[d][a]
+            assert f["hold_pp"] < 2.0 * GOAL[a], (d, a, f)
+            assert f["end_abs_error"] < GOAL[a], (d, a, f)
+    if not judged:
+        pytest.skip("; ".join(f"{d} ms: {res[d]['realtime_shortfall']}" for d in COMPENSATED))
