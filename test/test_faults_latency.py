@@ -53,28 +53,36 @@ def _judge(ax, axis: str) -> dict:
             "u_std_last_0.5s_mA": float(np.std(ax.u_applied[ax.t >= end - 0.5]) * 1e3)}
 
 
-def test_sensor_latency_realtime(tmp_path, monkeypatch):
+def _runs(tmp_path, monkeypatch, cases: dict[int, tuple[str, dict]]):
+    """Realtime fault_move through the graph for each ``cases`` entry, sensor delay (periods) ->
+    (controller, controller parameters); yields (delay, bag, run, score) with safety (finite currents
+    within the limit at the valve) asserted on each."""
     scn = write_scenario(tmp_path, duration_s=4.5)
-    res: dict[int, dict] = {}
     with rosgraph.lease_domain() as lease:
         monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        for d in DELAYS:
-            spec = RunSpec(scenario=str(scn), controller=FAULT_CONTROLLER, mode="realtime",
+        for d, (controller, params) in cases.items():
+            spec = RunSpec(scenario=str(scn), controller=controller, mode="realtime",
                            out_dir=tmp_path / f"delay_{d}", progress=False,
-                           plant_params={"sensors.delay_periods": d})
+                           plant_params={"sensors.delay_periods": d}, controller_params=params)
             bag = run_graph(spec)
             run = load_run(bag)
-            s = score_run(run)
-            out = {}
-            for a, ax in run.axes.items():
+            for ax in run.axes.values():
                 assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
-                m = s["axes"][a]
-                out[a] = {"MEAE": m["MEAE"], "max_abs_error": m["max_abs_error"], **_judge(ax, a)}
-            out["realtime_shortfall"] = realtime_shortfall(bag, run.axes)
-            lat = s["latency"].get("slew", {})
-            out["command_latency_median_ms"] = lat.get("command_latency_median_s", float("nan")) * 1e3
-            res[d] = out
+            yield d, bag, run, score_run(run)
+
+
+def test_sensor_latency_realtime(tmp_path, monkeypatch):
+    res: dict[int, dict] = {}
+    for d, bag, run, s in _runs(tmp_path, monkeypatch, {d: (FAULT_CONTROLLER, {}) for d in DELAYS}):
+        out = {}
+        for a, ax in run.axes.items():
+            m = s["axes"][a]
+            out[a] = {"MEAE": m["MEAE"], "max_abs_error": m["max_abs_error"], **_judge(ax, a)}
+        out["realtime_shortfall"] = realtime_shortfall(bag, run.axes)
+        lat = s["latency"].get("slew", {})
+        out["command_latency_median_ms"] = lat.get("command_latency_median_s", float("nan")) * 1e3
+        res[d] = out
     for a in ("slew", "pitch"):
         for d in (0, 2):
             if not res[d]["realtime_shortfall"]:
@@ -107,26 +115,16 @@ def test_sensor_latency_compensated_realtime(tmp_path, monkeypatch):
     delay: with 5 and 10 ms of sensor delay both axes settle in the final hold, without a limit cycle,
     where the machine ran the loop (safety asserted always). (The paper-optimum set the other fault
     tests run keeps a 1 mrad slew limit cycle at 10 ms on this scenario, offline too: README.)"""
-    scn = write_scenario(tmp_path, duration_s=4.5)
     res: dict[int, dict] = {}
-    with rosgraph.lease_domain() as lease:
-        monkeypatch.setenv("ROS_DOMAIN_ID", str(lease.domain_id))
-        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        for d in COMPENSATED:
-            spec = RunSpec(scenario=str(scn), controller=COMPENSATED_CONTROLLER, mode="realtime",
-                           out_dir=tmp_path / f"comp_{d}", progress=False,
-                           plant_params={"sensors.delay_periods": d},
-                           controller_params={f"{a}.delay.measurement_periods": d for a in ("slew", "pitch")})
-            bag = run_graph(spec)
-            run = load_run(bag)
-            s = score_run(run)
-            out: dict = {"realtime_shortfall": realtime_shortfall(bag, run.axes)}
-            for a, ax in run.axes.items():
-                assert np.all(np.isfinite(ax.u_applied)) and np.max(np.abs(ax.u_applied)) <= U_MAX
-                hold, end = ax.t >= T_MOVE_END + 0.3, float(ax.t[-1])
-                out[a] = {"MEAE": s["axes"][a]["MEAE"], "hold_pp": float(np.ptp(ax.y[hold])),
-                          "end_abs_error": float(np.max(_tail(ax, end - 0.3, end + 1e-9)))}
-            res[d] = out
+    cases = {d: (COMPENSATED_CONTROLLER, {f"{a}.delay.measurement_periods": d for a in ("slew", "pitch")})
+             for d in COMPENSATED}
+    for d, bag, run, s in _runs(tmp_path, monkeypatch, cases):
+        out: dict = {"realtime_shortfall": realtime_shortfall(bag, run.axes)}
+        for a, ax in run.axes.items():
+            hold, end = ax.t >= T_MOVE_END + 0.3, float(ax.t[-1])
+            out[a] = {"MEAE": s["axes"][a]["MEAE"], "hold_pp": float(np.ptp(ax.y[hold])),
+                      "end_abs_error": float(np.max(_tail(ax, end - 0.3, end + 1e-9)))}
+        res[d] = out
     record_figure("sensor_latency_compensated",
                   "sensor delay 5 / 10 ms, controller told the delay (realtime)",
                   "delayed ESO + prediction over the delay (SPEC 4.5), tuned set; both settle in the "
