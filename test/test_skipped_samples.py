@@ -9,10 +9,13 @@ with the plant holding the command over the skipped periods:
 
 - with ``hold`` the paper's accuracy holds (MEAE at most the goal of the delay acceptance, no limit
   cycle in the holds: peak-to-peak below twice that goal) with every other sample skipped and with
-  30 % skipped at random (runs of up to 4, the regime the realtime tests stop judging at 25 %);
+  30 % skipped at random (runs of up to 4, the regime the realtime tests stop judging at 25 %), and
+  MEAE stays within 3x of answering every sample: the model is exact over the held periods, so what
+  is left is the lower command rate;
 - without it, every other sample skipped leaves the slew axis in a limit cycle (the test can fail);
 - the supervisor calls ``hold`` with the gap, bit for bit the same as calling it by hand, and not
-  across a reset or a gap above ``MAX_HELD_PERIODS``; with no gap nothing changes.
+  across a reset or a gap longer than ``MAX_HELD_S``; with no gap nothing changes;
+- after the controller closed the valve itself (lost measurement), the held command is 0 A.
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import numpy as np
 import pytest
 from drillarm_control.configs import load_config, make_controller
 from drillarm_control.delay import DelayParams
-from drillarm_control.supervision import MAX_HELD_PERIODS
+from drillarm_control.supervision import max_held_periods
 from drillarm_plant.plant import Plant
 from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.closed_loop import ClosedLoop
@@ -99,6 +102,8 @@ CASES = [("paper_slew", "slew"), ("paper_pitch", "pitch")]
 def test_hold_keeps_the_paper_accuracy_when_samples_are_skipped(scenario, axis, pattern):
     n = int(round(DURATION_S * 1e9 / PERIOD_NS))
     fig = _run(scenario, axis, pattern(n), use_hold=True)
+    every = _run(scenario, axis, None, use_hold=True)
+    assert fig["MEAE"] <= 3.0 * every["MEAE"], (fig, every)
     print(f"\n{scenario} {pattern.__name__}, hold: MEAE {fig['MEAE']:.2e}, "
           f"hold p-p {max(fig['hold_pp']):.1e}")
     assert fig["hold_pp"], fig
@@ -160,7 +165,9 @@ def test_supervisor_holds_over_a_gap_bit_for_bit_as_by_hand():
     from drillarm_control.trajectory import AxisTrajectory, TrajectoryPoint
     from test_supervision import P0, _supervisor, _y0
 
-    ks = [0, 1, 2, 4, 5, 8, 9, 9 + MAX_HELD_PERIODS + 2, 9 + MAX_HELD_PERIODS + 3]
+    top = max_held_periods(PERIOD_NS)
+    assert top == 20   # MAX_HELD_S at 1 kHz
+    ks = [0, 1, 2, 4, 5, 8, 9, 9 + top + 1, 9 + 2 * top + 3, 9 + 2 * top + 4]   # gaps 1, 2, 20, 21
     runs = {}
     for way in ("supervisor", "by hand"):
         ctrl = _Counting(_pltv()) if way == "supervisor" else _NoHold(_pltv())
@@ -169,7 +176,7 @@ def test_supervisor_holds_over_a_gap_bit_for_bit_as_by_hand():
         us = []
         for i, k in enumerate(ks):
             gap = k - ks[i - 1] - 1 if i else 0
-            if way == "by hand" and 0 < gap <= MAX_HELD_PERIODS:
+            if way == "by hand" and 0 < gap <= top:
                 ctrl.inner.hold(gap)
             us.append(sup.step(k * PERIOD_NS, y0 + 1e-4 * i, P0, P0).u)   # (the axis moves a little)
             if k == 0:   # a move, so that the commands are not all 0 A
@@ -177,7 +184,7 @@ def test_supervisor_holds_over_a_gap_bit_for_bit_as_by_hand():
                 assert sup.refs.submit({"slew": move}) == ""
         runs[way] = us
         if way == "supervisor":
-            assert ctrl.holds == [1, 2], ctrl.holds   # gaps 1 and 2; not the one above MAX_HELD_PERIODS
+            assert ctrl.holds == [1, 2, 20], ctrl.holds   # not the gap longer than MAX_HELD_S
     assert runs["supervisor"] == runs["by hand"]
     assert any(u != 0.0 for u in runs["supervisor"])
 
@@ -193,3 +200,35 @@ def test_no_hold_across_a_reset():
     sup.step(4 * PERIOD_NS, y0, P0, P0)              # the restart: from the measurement, no hold
     sup.step(6 * PERIOD_NS, y0, P0, P0)              # then a gap of 1: held
     assert ctrl.holds == [1]
+
+
+def test_after_the_controller_closed_the_valve_the_held_command_is_0_A():
+    """A lost measurement (more dropouts in a row than max_dropouts): the controller commands 0 A
+    and restarts its estimator. A gap after that holds 0 A, not the last command before it: the
+    estimate then moves only as the model at 0 A says (9.3-1 with u_j = 0)."""
+    from drillarm_control import kernels as K
+
+    ctrl = _pltv()
+    y0, p = 0.3, 3.5e6
+    ctrl.reset(y0, p, p)
+    ref = np.full(ctrl.preview + 1, y0 + 0.05)   # far off: the command grows
+    us = [ctrl.step(y0, p, p, ref) for _ in range(30)]
+    assert abs(us[-1]) > 0.0
+    for _ in range(ctrl.max_dropouts + 1):
+        u = ctrl.step(float("nan"), p, p, ref)
+    assert u == 0.0
+    z0 = ctrl.eso.z.copy()
+    m = 5
+    ctrl.hold(m)
+    # the same m periods by hand at 0 A, from the restarted estimator
+    eso = make_controller("slew", load_config("pltv_mpc"), period_s=PERIOD_NS * 1e-9).eso
+    eso.reset(float(z0[0]))
+    pv = ctrl.model.pv
+    for _ in range(m):
+        z = eso.skip_correction()
+        y = float(z[0])
+        w = K.model_xi(pv, y, p, p)
+        if ctrl.friction.at_state:
+            w += K.friction_accel_term(pv, z[1], z[2])
+        eso.predict(K.model_b(pv, y, p, p, 0.0), 0.0, w)
+    np.testing.assert_array_equal(ctrl.eso.prior, eso.prior)

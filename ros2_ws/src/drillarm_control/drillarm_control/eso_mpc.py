@@ -280,6 +280,7 @@ class EsoMpcController:
         """No usable measurement for too long (or a broken estimate): close the valve."""
         self.u = 0.0
         self.i = 0.0
+        self._u_eff = self._w_first = 0.0   # the valve holds 0 A now (hold)
         fallback = self.supervisor.rest_position()
         self.eso.reset(float(position) if finite_measurement(position, 0.0, 0.0) else fallback)
         self._force_drives.reset(0.0)

@@ -20,7 +20,7 @@ One :meth:`AxisSupervisor.step` per sample set answered:
    u starts from 0 A, rate-limited by du_max) and counted as a reset; leaving a bad state is an
    event.
 5. Samples skipped since the controller's last step (real time: it answers the newest sample and
-   drops those that came while it was busy), up to ``MAX_HELD_PERIODS``: the controller's model
+   drops those that came while it was busy), up to ``MAX_HELD_S``: the controller's model
    runs over them with the command the plant held (``hold``, where the controller has one: ESO +
    MPC; SPEC 9.3). Then the controller step; its solve time is summed, and in lockstep a solve
    longer than the period is a deadline miss (in real time the node counts misses from the
@@ -55,11 +55,15 @@ below 0 because the plant model has no cavitation (a locked actuator pulled by i
 negative chamber pressure), so only far below 0 is a broken line."""
 
 
-MAX_HELD_PERIODS = 20
-"""At most this many skipped samples are run over with the held command before the next step (SPEC
-9.3). A loop on a busy machine skips 1-3 in a row; a longer gap is a stall the plant's watchdog may
-have ended by centring the valve, so the held command is no longer known and the estimator goes on
-from where it was."""
+MAX_HELD_S = 0.02
+"""Skipped samples are run over with the held command only for gaps up to this long (SPEC 9.3), s:
+20 periods at 1 kHz, under the plant's default watchdog (50 ms), after which it may have centred
+the valve and the held command is no longer known; a loop on a busy machine skips 1-3 in a row."""
+
+
+def max_held_periods(period_ns: int) -> int:
+    """The longest gap of skipped samples (periods) run over with the held command (MAX_HELD_S)."""
+    return int(MAX_HELD_S * 1e9 + 0.5) // period_ns if period_ns > 0 else 0
 
 
 class InputFault(Enum):
@@ -265,7 +269,7 @@ class AxisSupervisor:
                     emit(Event(EventKind.RECOVERED))
             elif self._stepped_ns is not None and self.period_ns > 0:
                 held = (t_ref_ns - self._stepped_ns) // self.period_ns - 1
-                if 0 < held <= MAX_HELD_PERIODS and hasattr(self.ctrl, "hold"):
+                if 0 < held <= max_held_periods(self.period_ns) and hasattr(self.ctrl, "hold"):
                     self.ctrl.hold(held)   # the samples in between were skipped (SPEC 9.3)
             u = self.ctrl.step(y, p1, p2, ref)
             self._stepped_ns = t_ref_ns
