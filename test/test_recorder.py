@@ -48,6 +48,7 @@ class RecorderProcess:
         self.node = rosgraph.NodeProcess("drillarm_bringup", "recorder_node", domain_id, params=p,
                                          log_path=tmp / f"{name}.log", node_name=self.node_name)
         self.proc = self.node.proc
+        _STARTED.append(self)
 
     def log(self) -> str:
         return self.node.output()
@@ -64,6 +65,21 @@ class RecorderProcess:
             self.node.kill()
             raise AssertionError(f"recorder did not exit after signal {sig}:\n{self.log()}")
         return rc
+
+
+_STARTED: list[RecorderProcess] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_recorder_left():
+    """A test that fails before it stops its recorder must not leave the process running: three
+    left by failed runs of the SIGKILL test kept recording for hours, a core's share of load on the
+    tests and benchmarks after them."""
+    yield
+    while _STARTED:
+        r = _STARTED.pop()
+        if r.proc.poll() is None:
+            r.node.kill()
 
 
 @pytest.fixture(scope="module")
