@@ -179,8 +179,9 @@ class AxisSupervisor:
         """The current bad-input state (None: good)."""
         self.counters = AxisCounters()
         self.last_diag: StepDiagnostics | None = None   # the controller's record once it has stepped
-        self._stepped_ns: int | None = None   # the sample time of the controller's last step, ns
         """The controller's diagnostics after its latest step."""
+        self._stepped_ns: int | None = None   # the sample time of the controller's last step, ns
+        self._max_held = 0                    # max_held_periods(period_ns), set by install
         self.last_u = 0.0
         """The latest command, A."""
 
@@ -189,6 +190,7 @@ class AxisSupervisor:
         it is initialised from the next good measurement, and the reference is re-timed to it."""
         self.ctrl = ctrl
         self.period_ns = period_ns
+        self._max_held = max_held_periods(period_ns) if hasattr(ctrl, "hold") else 0
         if self.ref is not None:
             self.ref.retime(period_ns, ctrl.preview)
         self.need_reset = True
@@ -269,7 +271,7 @@ class AxisSupervisor:
                     emit(Event(EventKind.RECOVERED))
             elif self._stepped_ns is not None and self.period_ns > 0:
                 held = (t_ref_ns - self._stepped_ns) // self.period_ns - 1
-                if 0 < held <= max_held_periods(self.period_ns) and hasattr(self.ctrl, "hold"):
+                if 0 < held <= self._max_held:
                     self.ctrl.hold(held)   # the samples in between were skipped (SPEC 9.3)
             u = self.ctrl.step(y, p1, p2, ref)
             self._stepped_ns = t_ref_ns
