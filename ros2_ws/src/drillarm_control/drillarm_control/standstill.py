@@ -68,8 +68,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from drillarm_description.slots import SlotLayout
 from drillarm_msgs_py import schema
 from drillarm_msgs_py.schema import setting
+from numba import njit
 
 from . import kernels as K
 from .model import AxisModel
@@ -145,6 +147,39 @@ class StandstillParams:
         return self
 
 
+_MEDIAN_TO_SIGMA = 1.0 / (0.6745 * math.sqrt(6.0))
+"""sigma / median |d2| for white noise (median |d2| = 0.6745 sqrt(6) sigma)."""
+
+NoiseSlot = SlotLayout.define("NoiseSlot", [(0, (
+    ("Q", "running median of |d2|, rad or m"),
+    ("Y1", "previous sample, rad or m (NaN: none yet)"),
+    ("Y2", "the sample before, rad or m (NaN: none yet)"),
+    ("UP", "multiplicative step 1 + eta"),
+    ("FLOOR", "lower bound of Q, rad or m"),
+))], module=__name__, summary="State and settings of the noise estimator (:func:`noise_update`).")
+
+
+@njit(cache=True)
+def noise_update(nz, y):
+    """One sample y into the estimator ``nz`` (:class:`NoiseSlot`; :class:`NoiseEstimator`)."""
+    if nz[NoiseSlot.Y2] == nz[NoiseSlot.Y2]:          # two previous samples known
+        d2 = abs(y - 2.0 * nz[NoiseSlot.Y1] + nz[NoiseSlot.Y2])
+        if d2 > nz[NoiseSlot.Q]:
+            nz[NoiseSlot.Q] *= nz[NoiseSlot.UP]
+        else:
+            q = nz[NoiseSlot.Q] / nz[NoiseSlot.UP]
+            nz[NoiseSlot.Q] = q if q >= nz[NoiseSlot.FLOOR] else nz[NoiseSlot.FLOOR]
+    nz[NoiseSlot.Y2] = nz[NoiseSlot.Y1]
+    nz[NoiseSlot.Y1] = y
+
+
+@njit(cache=True)
+def _noise_reset(nz):
+    nz[NoiseSlot.Q] = nz[NoiseSlot.FLOOR]
+    nz[NoiseSlot.Y1] = np.nan
+    nz[NoiseSlot.Y2] = np.nan
+
+
 class NoiseEstimator:
     """Position-noise sigma from second differences (module docstring), robust to transients.
 
@@ -153,220 +188,375 @@ class NoiseEstimator:
     quiet time around it does not move it (a mean-square estimate would be fooled by the
     stick-slip at the end of a move), and with ideal sensors the exact zeros of a stuck axis
     drive it to the floor. For white noise median |d2| = 0.6745 sqrt(6) sigma.
+
+    The numbers live in a :class:`NoiseSlot` vector (``state``) that the compiled supervisor
+    updates in place (:func:`noise_update`); this class is its Python face.
     """
 
-    _MEDIAN_TO_SIGMA = 1.0 / (0.6745 * math.sqrt(6.0))
-
-    def __init__(self, eta: float = 0.02, floor: float = 1e-10):
-        self.up = 1.0 + float(eta)
-        self.floor = float(floor)
+    def __init__(self, eta: float = 0.02, floor: float = 1e-10, state: np.ndarray | None = None):
+        self.state = np.zeros(NoiseSlot.vector_size()) if state is None else state
+        self.state[NoiseSlot.UP] = 1.0 + float(eta)
+        self.state[NoiseSlot.FLOOR] = float(floor)
         self.reset()
 
     def reset(self) -> None:
-        self.q = self.floor
-        self._y1 = math.nan
-        self._y2 = math.nan
+        _noise_reset(self.state)
 
     def update(self, y: float) -> None:
-        if self._y2 == self._y2:          # two previous samples known
-            d2 = abs(y - 2.0 * self._y1 + self._y2)
-            if d2 > self.q:
-                self.q *= self.up
-            else:
-                self.q = max(self.q / self.up, self.floor)
-        self._y2, self._y1 = self._y1, y
+        noise_update(self.state, float(y))
+
+    @property
+    def q(self) -> float:
+        return float(self.state[NoiseSlot.Q])
 
     @property
     def sigma(self) -> float:
-        return self.q * self._MEDIAN_TO_SIGMA
+        return float(self.state[NoiseSlot.Q]) * _MEDIAN_TO_SIGMA
+
+
+SupervisorSetting = SlotLayout.define("SupervisorSetting", [(0, (
+    ("ENABLED", "1: supervision on"),
+    ("WINDOW", "hold entry window, rad or m"),
+    ("EXIT_WINDOW", "hold exit window, rad or m"),
+    ("VELOCITY", "entry velocity bound, rad/s or m/s"),
+    ("SETTLE", "settle_periods, periods"),
+    ("STUCK_TOL", "stuck tolerance, rad or m"),
+    ("NOISE_K", "tolerances in noise sigmas"),
+    ("SLIP_TOL", "slip tolerance, rad or m"),
+    ("SLIP_LEAD", "lead beta of the re-centred target, fraction of F_s"),
+    ("NUDGE_TOL", "nudge offset threshold, rad or m (0: no nudging)"),
+    ("NUDGE_RATE", "force-target ramp of a nudge, F_s/s"),
+    ("NUDGE_MAX", "nudges per hold"),
+    ("NUDGE_WAIT", "quiet periods after a load-driven slip before nudging"),
+    ("NUDGE_STOP", "fraction of the offset a nudge's slip may cover"),
+    ("STICTION", "F_s of the friction model, N or N m (0: friction off)"),
+    ("TS", "control period, s"),
+    ("A_FILTER", "gain of the F_h low-pass per period, min(Ts / force_filter, 1)"),
+    ("SLIDE_MAX", "periods of sliding before the hold gives up, 50 ms"),
+    ("MASS", "M = m_c (pitch, kg) or n J_t (slew, kg m^2 on the motor side)"),
+    ("FORCE_TAU", "tau_F of the force law, s"),
+    ("PITCH", "1: F_h = A_1 p_1 - A_2 p_2 (pitch); 0: F_h = D_m (p_1 - p_2) (slew)"),
+    ("A1", "A_1 (pitch), m^2; D_m (slew), m^3/rad"),
+    ("A2", "A_2 (pitch), m^2; unused (slew)"),
+))], module=__name__, summary="Settings of the compiled supervisor (:class:`StandstillSupervisor`).")
+
+SupervisorSlot = SlotLayout.define("SupervisorSlot", [(0, (
+    ("STUCK", "1: the last n + 1 samples lie within the tolerance"),
+    ("HOLDING", "1: in the hold"),
+    ("COUNT", "periods the entry conditions have held"),
+    ("ENTRIES", "holds entered"),
+    ("SLIPS", "slips detected"),
+    ("Y_HOLD", "hold position, rad or m"),
+    ("N_HOLD", "samples in the hold position's mean"),
+    ("ARMED", "1: stuck in the hold, slips are watched"),
+    ("F_FILT", "low-passed F_h, N or N m"),
+    ("F_TARGET", "force target F*, N or N m"),
+    ("NUDGES", "nudges in this hold"),
+    ("NUDGING", "1: a nudge ramps the target"),
+    ("NUDGE_DIR", "+-1: direction of the nudge, 0: none"),
+    ("NUDGE_F0", "target when the nudge began, N or N m"),
+    ("NUDGE_E0", "offset |r - y_hold| when the nudge began, rad or m"),
+    ("QUIET", "periods without a slip in this arming"),
+    ("WAIT", "quiet periods required before a nudge"),
+    ("SLIDING", "periods unarmed in the hold"),
+    ("R0", "reference of the last hold period, rad or m"),
+    ("HI", "index of the newest sample in the history ring"),
+    ("N_HIST", "samples in the history ring"),
+))], module=__name__, summary="State of the compiled supervisor (:class:`StandstillSupervisor`).")
+
+
+@njit(cache=True)
+def _max(a, b):
+    """max(a, b) as Python's builtin gives it for two floats (the first when equal)."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def python_float_sum(a):
+    """sum(a) of a float sequence exactly as CPython >= 3.12 computes it (Neumaier compensation)."""
+    f = 0.0
+    c = 0.0
+    for i in range(a.size):
+        x = a[i]
+        t = f + x
+        if abs(f) >= abs(x):
+            c += (f - t) + x
+        else:
+            c += (x - t) + f
+        f = t
+    if c != 0.0 and math.isfinite(c):
+        f += c
+    return f
+
+
+@njit(cache=True)
+def hydraulic_force(sp, p1, p2):
+    """F_h from the chamber pressures (module docstring): A_1 p_1 - A_2 p_2 or D_m (p_1 - p_2)."""
+    if sp[SupervisorSetting.PITCH] != 0.0:
+        return sp[SupervisorSetting.A1] * p1 - sp[SupervisorSetting.A2] * p2
+    return sp[SupervisorSetting.A1] * (p1 - p2)
+
+
+@njit(cache=True)
+def supervisor_reset(st, hist, nz, y, f_h):
+    """The state at rest at y with the force f_h (:meth:`StandstillSupervisor.reset`)."""
+    _noise_reset(nz)
+    hi = st[SupervisorSlot.HI]            # the ring keeps its position (the mean sums in ring order)
+    st[:] = 0.0
+    st[SupervisorSlot.HI] = hi
+    hist[:] = y
+    st[SupervisorSlot.N_HIST] = 1.0
+    st[SupervisorSlot.Y_HOLD] = y
+    st[SupervisorSlot.F_FILT] = f_h
+    st[SupervisorSlot.F_TARGET] = f_h
+    st[SupervisorSlot.NUDGE_F0] = f_h
+
+
+@njit(cache=True)
+def supervisor_observe(sp, st, hist, nz, y, f_h):
+    """Feed the measurement of t_k; returns the stuck flag (noise-aware, module docstring)."""
+    noise_update(nz, y)
+    n = hist.size
+    hi = (int(st[SupervisorSlot.HI]) + 1) % n
+    st[SupervisorSlot.HI] = hi
+    hist[hi] = y
+    if st[SupervisorSlot.N_HIST] < n:
+        st[SupervisorSlot.N_HIST] += 1.0
+    sigma = nz[NoiseSlot.Q] * _MEDIAN_TO_SIGMA
+    tol = _max(sp[SupervisorSetting.STUCK_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    lo = hist[0]
+    up = hist[0]
+    for i in range(1, n):
+        v = hist[i]
+        if v < lo:
+            lo = v
+        if v > up:
+            up = v
+    stuck = st[SupervisorSlot.N_HIST] == n and (up - lo) <= tol
+    st[SupervisorSlot.STUCK] = 1.0 if stuck else 0.0
+    st[SupervisorSlot.F_FILT] += sp[SupervisorSetting.A_FILTER] * (f_h - st[SupervisorSlot.F_FILT])
+    return stuck
+
+
+@njit(cache=True)
+def rest_position(hist):
+    """Best estimate of where a stuck axis stands: the mean of the last samples."""
+    return python_float_sum(hist) / hist.size
+
+
+@njit(cache=True)
+def _leave(st):
+    st[SupervisorSlot.HOLDING] = 0.0
+    st[SupervisorSlot.COUNT] = 0.0
+    st[SupervisorSlot.ARMED] = 0.0
+    st[SupervisorSlot.NUDGING] = 0.0
+
+
+@njit(cache=True)
+def _rearm(sp, st, hist):
+    st[SupervisorSlot.Y_HOLD] = rest_position(hist)
+    st[SupervisorSlot.N_HOLD] = hist.size
+    st[SupervisorSlot.ARMED] = 1.0
+    st[SupervisorSlot.QUIET] = 0.0
+    if st[SupervisorSlot.NUDGE_DIR] != 0.0:
+        # a nudge has just ended in a slip: no more nudges if it did not reduce the offset
+        if abs(st[SupervisorSlot.R0] - st[SupervisorSlot.Y_HOLD]) >= st[SupervisorSlot.NUDGE_E0]:
+            st[SupervisorSlot.NUDGES] = sp[SupervisorSetting.NUDGE_MAX]
+        st[SupervisorSlot.NUDGE_DIR] = 0.0
+
+
+@njit(cache=True)
+def _track_slips(sp, st, hist, nz, y, r0):
+    st[SupervisorSlot.R0] = r0
+    if st[SupervisorSlot.ARMED] == 0.0:
+        st[SupervisorSlot.SLIDING] += 1.0
+        if st[SupervisorSlot.STUCK] != 0.0:
+            _rearm(sp, st, hist)
+        return
+    st[SupervisorSlot.SLIDING] = 0.0
+    sigma = nz[NoiseSlot.Q] * _MEDIAN_TO_SIGMA
+    d = y - st[SupervisorSlot.Y_HOLD]
+    tol = _max(sp[SupervisorSetting.SLIP_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    stiction = sp[SupervisorSetting.STICTION]
+    if st[SupervisorSlot.NUDGING] != 0.0 and d * st[SupervisorSlot.NUDGE_DIR] > 0.0:
+        # let the nudge's slip run part way
+        tol = _max(tol, sp[SupervisorSetting.NUDGE_STOP] * st[SupervisorSlot.NUDGE_E0])
+    if abs(d) > tol:
+        s = 1.0 if d > 0 else -1.0
+        # (2): breakaway revealed F_L = F_h - s F_s; lead beta F_s along the load's motion
+        lead = 1.0 + sp[SupervisorSetting.SLIP_LEAD]
+        st[SupervisorSlot.F_TARGET] = st[SupervisorSlot.F_FILT] - s * lead * stiction
+        st[SupervisorSlot.SLIPS] += 1.0
+        st[SupervisorSlot.ARMED] = 0.0
+        if st[SupervisorSlot.NUDGING] == 0.0:
+            # a load-driven slip: fresh nudge budget, but no nudging while the load keeps moving
+            st[SupervisorSlot.NUDGES] = 0.0
+            st[SupervisorSlot.WAIT] = sp[SupervisorSetting.NUDGE_WAIT]
+        st[SupervisorSlot.NUDGING] = 0.0
+        return
+    st[SupervisorSlot.QUIET] += 1.0
+    if st[SupervisorSlot.NUDGING] != 0.0:
+        # (3): ramp the force towards breakaway; the slip it causes is arrested by (2)
+        rate = st[SupervisorSlot.NUDGE_DIR] * sp[SupervisorSetting.NUDGE_RATE]
+        ramp = rate * stiction * sp[SupervisorSetting.TS]
+        st[SupervisorSlot.F_TARGET] += ramp
+        if abs(st[SupervisorSlot.F_TARGET] - st[SupervisorSlot.NUDGE_F0]) > 3.0 * stiction:
+            # no breakaway where the model puts it: give up nudging in this hold
+            st[SupervisorSlot.F_TARGET] = st[SupervisorSlot.NUDGE_F0]
+            st[SupervisorSlot.NUDGING] = 0.0
+            st[SupervisorSlot.NUDGE_DIR] = 0.0
+            st[SupervisorSlot.NUDGES] = sp[SupervisorSetting.NUDGE_MAX]
+        return
+    # refine the hold position (mean of the samples since it stuck)
+    n_hold = st[SupervisorSlot.N_HOLD] + 1.0
+    st[SupervisorSlot.N_HOLD] = n_hold if n_hold <= 1000.0 else 1000.0
+    st[SupervisorSlot.Y_HOLD] += (y - st[SupervisorSlot.Y_HOLD]) / st[SupervisorSlot.N_HOLD]
+    e = r0 - st[SupervisorSlot.Y_HOLD]
+    tol = _max(sp[SupervisorSetting.NUDGE_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    if (sp[SupervisorSetting.NUDGE_TOL] > 0 and stiction > 0
+            and st[SupervisorSlot.NUDGES] < sp[SupervisorSetting.NUDGE_MAX]
+            and st[SupervisorSlot.QUIET] >= _max(sp[SupervisorSetting.SETTLE], st[SupervisorSlot.WAIT])
+            and abs(e) > tol):
+        st[SupervisorSlot.WAIT] = 0.0
+        st[SupervisorSlot.NUDGING] = 1.0
+        st[SupervisorSlot.NUDGES] += 1.0
+        st[SupervisorSlot.NUDGE_DIR] = 1.0 if e > 0 else -1.0
+        st[SupervisorSlot.NUDGE_F0] = st[SupervisorSlot.F_TARGET]
+        st[SupervisorSlot.NUDGE_E0] = abs(e)
+
+
+@njit(cache=True)
+def supervisor_update(sp, st, hist, nz, r0, still, has_y, y, v_est):
+    """Hold decision at t_k (``has_y`` False: no valid measurement this period; ``still``: the
+    reference preview stands still); returns the holding flag (module docstring: entry, exit)."""
+    if sp[SupervisorSetting.ENABLED] == 0.0:
+        return False
+    if not has_y:
+        if st[SupervisorSlot.HOLDING] != 0.0 and not still:
+            _leave(st)
+        return st[SupervisorSlot.HOLDING] != 0.0
+    exit_window = sp[SupervisorSetting.EXIT_WINDOW]
+    window = sp[SupervisorSetting.WINDOW]
+    if st[SupervisorSlot.HOLDING] != 0.0:
+        # Beyond the exit window: re-track, but not in the middle of an arrested slip (the ESO
+        # has not followed the jump; handing a sliding axis to the MPC overshoots) unless the
+        # arrest fails: three exit windows away or not stuck again within 50 ms.
+        err = abs(r0 - y)
+        armed = st[SupervisorSlot.ARMED] != 0.0
+        slid_long = st[SupervisorSlot.SLIDING] > sp[SupervisorSetting.SLIDE_MAX]
+        if not still or (err > exit_window and (armed or err > 3.0 * exit_window or slid_long)):
+            _leave(st)
+            return False
+        _track_slips(sp, st, hist, nz, y, r0)
+        if (st[SupervisorSlot.ARMED] != 0.0 and st[SupervisorSlot.NUDGING] == 0.0
+                and abs(r0 - st[SupervisorSlot.Y_HOLD]) > window
+                and (st[SupervisorSlot.NUDGES] >= sp[SupervisorSetting.NUDGE_MAX]
+                     or sp[SupervisorSetting.STICTION] == 0.0 or sp[SupervisorSetting.NUDGE_TOL] == 0.0)):
+            _leave(st)                 # stuck outside the window, nudging cannot help: re-track
+            return False
+        return True
+    if (still and st[SupervisorSlot.STUCK] != 0.0 and abs(r0 - y) < window
+            and abs(v_est) < sp[SupervisorSetting.VELOCITY]):
+        st[SupervisorSlot.COUNT] += 1.0
+        if st[SupervisorSlot.COUNT] >= sp[SupervisorSetting.SETTLE]:
+            st[SupervisorSlot.HOLDING] = 1.0
+            st[SupervisorSlot.ENTRIES] += 1.0
+            # the load lies within F_h +- F_s: its best estimate is the force now
+            st[SupervisorSlot.F_TARGET] = st[SupervisorSlot.F_FILT]
+            st[SupervisorSlot.NUDGES] = 0.0
+            st[SupervisorSlot.NUDGING] = 0.0
+            _rearm(sp, st, hist)
+    else:
+        st[SupervisorSlot.COUNT] = 0.0
+    return st[SupervisorSlot.HOLDING] != 0.0
+
+
+@njit(cache=True)
+def force_rate(sp, st):
+    """(F* - F_h) / (M tau_F): the x3'-unit drive of the force law (1), without leakage."""
+    return (st[SupervisorSlot.F_TARGET] - st[SupervisorSlot.F_FILT]) / (sp[SupervisorSetting.MASS]
+                                                                     * sp[SupervisorSetting.FORCE_TAU])
+
+
+def _state_field(slot: SupervisorSlot, kind: type, doc: str) -> property:
+    """A read-only view of one state slot, as ``kind``."""
+    return property(lambda self: kind(self.state[slot]), doc=doc)
 
 
 class StandstillSupervisor:
-    """Stuck detection, hold entry/exit and the force hold of one axis (module docstring)."""
+    """Stuck detection, hold entry/exit and the force hold of one axis (module docstring).
+
+    Its numbers are the vectors ``settings`` (:class:`SupervisorSetting`), ``state``
+    (:class:`SupervisorSlot`), ``hist`` (the last stuck_periods + 1 positions) and ``noise.state``
+    (:class:`NoiseSlot`); the logic is the compiled functions above, which the controller's compiled
+    period calls on the same vectors. The methods here are their Python face (tests, other paths).
+    """
+
+    stuck = _state_field(SupervisorSlot.STUCK, bool, "The last samples lie within the stuck tolerance.")
+    holding = _state_field(SupervisorSlot.HOLDING, bool, "In the hold.")
+    count = _state_field(SupervisorSlot.COUNT, int, "Periods the hold-entry conditions have held.")
+    entries = _state_field(SupervisorSlot.ENTRIES, int, "Holds entered.")
+    slips = _state_field(SupervisorSlot.SLIPS, int, "Slips detected.")
+    y_hold = _state_field(SupervisorSlot.Y_HOLD, float, "Hold position, rad or m.")
+    armed = _state_field(SupervisorSlot.ARMED, bool, "Stuck in the hold: slips are watched.")
+    f_filt = _state_field(SupervisorSlot.F_FILT, float, "Low-passed hydraulic force F_h, N or N m.")
+    f_target = _state_field(SupervisorSlot.F_TARGET, float, "Force target F*, N or N m.")
+    nudges = _state_field(SupervisorSlot.NUDGES, int, "Nudges in this hold.")
+    nudging = _state_field(SupervisorSlot.NUDGING, bool, "A nudge ramps the force target.")
 
     def __init__(self, params: StandstillParams, model: AxisModel, stiction: float, ts: float):
         """``stiction``: breakaway force F_s of the friction model (0 with friction off), in the
         units of F_h (N for pitch, N m on the motor shaft for slew)."""
-        self.p = params.validate()
+        self.p = p = params.validate()
         self.model = model
         self.ts = float(ts)
         self.stiction = float(stiction)
         pv = model.pv
+        pitch = model.axis == "pitch"
         # M = m_c or n J_t
-        self.mass = (pv[K.PitchModelSlot.M] if model.axis == "pitch"
-                     else pv[K.ModelSlot.F_N] / pv[K.ModelSlot.F_INVJ])
+        self.mass = float(pv[K.PitchModelSlot.M] if pitch else pv[K.ModelSlot.F_N] / pv[K.ModelSlot.F_INVJ])
+        self.settings = SupervisorSetting.pack(
+            ENABLED=float(p.enabled), WINDOW=p.window, EXIT_WINDOW=p.exit_window, VELOCITY=p.velocity,
+            SETTLE=p.settle_periods, STUCK_TOL=p.stuck_tol, NOISE_K=p.noise_k, SLIP_TOL=p.slip_tol,
+            SLIP_LEAD=p.slip_lead, NUDGE_TOL=p.nudge_tol, NUDGE_RATE=p.nudge_rate, NUDGE_MAX=p.nudge_max,
+            NUDGE_WAIT=int(round(p.nudge_wait / self.ts)), NUDGE_STOP=p.nudge_stop, STICTION=self.stiction,
+            TS=self.ts, A_FILTER=min(self.ts / p.force_filter, 1.0), SLIDE_MAX=int(round(0.05 / self.ts)),
+            MASS=self.mass, FORCE_TAU=p.force_tau, PITCH=float(pitch),
+            A1=pv[K.PitchModelSlot.A1] if pitch else pv[K.SlewModelSlot.DM],
+            A2=pv[K.PitchModelSlot.A2] if pitch else 0.0)
+        self.state = np.zeros(SupervisorSlot.vector_size())
+        self.hist = np.zeros(p.stuck_periods + 1)
         self.noise = NoiseEstimator()
-        self._hist = [0.0] * (self.p.stuck_periods + 1)
-        self._hi = 0
-        self._a_filter = min(self.ts / self.p.force_filter, 1.0)
-        self._nudge_wait = int(round(self.p.nudge_wait / self.ts))
-        self._slide_max = int(round(0.05 / self.ts))
         self.reset(0.0, 0.0)
 
-    # --- measured hydraulic force -------------------------------------------------------------
     def hydraulic_force(self, p1: float, p2: float) -> float:
         """F_h from the chamber pressures: A_1 p_1 - A_2 p_2 (N) or D_m (p_1 - p_2) (N m, motor)."""
-        pv = self.model.pv
-        if self.model.axis == "pitch":
-            return pv[K.PitchModelSlot.A1] * p1 - pv[K.PitchModelSlot.A2] * p2
-        return pv[K.SlewModelSlot.DM] * (p1 - p2)
+        return hydraulic_force(self.settings, float(p1), float(p2))
 
     def reset(self, y: float, f_h: float) -> None:
-        self.noise.reset()
-        self._hist[:] = [y] * len(self._hist)
-        self._n_hist = 1
-        self.stuck = False
-        self.holding = False
-        self.count = 0
-        self.entries = 0
-        self.slips = 0
-        self.y_hold = y
-        self._n_hold = 0
-        self.armed = False
-        self.f_filt = f_h
-        self.f_target = f_h
-        self.nudges = 0
-        self.nudging = False
-        self._nudge_dir = 0.0
-        self._nudge_f0 = f_h
-        self._nudge_e0 = 0.0
-        self._quiet = 0
-        self._wait = 0
-        self._sliding = 0
-        self._r0 = 0.0
+        supervisor_reset(self.state, self.hist, self.noise.state, float(y), float(f_h))
 
-    # --- per-period observation ---------------------------------------------------------------
     def observe(self, y: float, f_h: float) -> bool:
         """Feed the measurement of t_k; returns the stuck flag (noise-aware, module docstring)."""
-        p = self.p
-        self.noise.update(y)
-        h = self._hist
-        self._hi = (self._hi + 1) % len(h)
-        h[self._hi] = y
-        if self._n_hist < len(h):
-            self._n_hist += 1
-        tol = max(p.stuck_tol, p.noise_k * self.noise.sigma)
-        self.stuck = self._n_hist == len(h) and (max(h) - min(h)) <= tol
-        self.f_filt += self._a_filter * (f_h - self.f_filt)
-        return self.stuck
+        return supervisor_observe(self.settings, self.state, self.hist, self.noise.state, float(y),
+                                  float(f_h))
 
     def rest_position(self) -> float:
         """Best estimate of where a stuck axis stands: the mean of the last samples."""
-        return sum(self._hist) / len(self._hist)
+        return rest_position(self.hist)
 
     def slip_tolerance(self) -> float:
         return max(self.p.slip_tol, self.p.noise_k * self.noise.sigma)
 
-    # --- hold state machine -----------------------------------------------------------------------
     def update(self, ref: np.ndarray, n: int, y: float | None, v_est: float,
                still: bool | None = None) -> bool:
         """Hold decision at t_k (y None: no valid measurement this period; ``still``: ref[0..n]
         all equal, computed here when not given)."""
-        p = self.p
-        if not p.enabled:
-            return False
-        r0 = float(ref[0])
         if still is None:
             still = K.reference_status(ref, n) == 2
-        if y is None:
-            if self.holding and not still:
-                self._leave()
-            return self.holding
-        if self.holding:
-            # Beyond the exit window: re-track, but not in the middle of an arrested slip (the ESO
-            # has not followed the jump; handing a sliding axis to the MPC overshoots) unless the
-            # arrest fails: three exit windows away or not stuck again within 50 ms.
-            err = abs(r0 - y)
-            if not still or (err > p.exit_window and (self.armed or err > 3.0 * p.exit_window
-                                                       or self._sliding > self._slide_max)):
-                self._leave()
-                return False
-            self._track_slips(y, r0)
-            if (self.armed and not self.nudging and abs(r0 - self.y_hold) > p.window
-                    and (self.nudges >= p.nudge_max or self.stiction == 0.0 or p.nudge_tol == 0.0)):
-                self._leave()                 # stuck outside the window, nudging cannot help: re-track
-                return False
-            return True
-        if still and self.stuck and abs(r0 - y) < p.window and abs(v_est) < p.velocity:
-            self.count += 1
-            if self.count >= p.settle_periods:
-                self.holding = True
-                self.entries += 1
-                # the load lies within F_h +- F_s: its best estimate is the force now
-                self.f_target = self.f_filt
-                self.nudges = 0
-                self.nudging = False
-                self._rearm()
-        else:
-            self.count = 0
-        return self.holding
-
-    def _leave(self) -> None:
-        self.holding = False
-        self.count = 0
-        self.armed = False
-        self.nudging = False
-
-    def _rearm(self) -> None:
-        self.y_hold = self.rest_position()
-        self._n_hold = len(self._hist)
-        self.armed = True
-        self._quiet = 0
-        if self._nudge_dir != 0.0:
-            # a nudge has just ended in a slip: no more nudges if it did not reduce the offset
-            if abs(self._r0 - self.y_hold) >= self._nudge_e0:
-                self.nudges = self.p.nudge_max
-            self._nudge_dir = 0.0
-
-    def _track_slips(self, y: float, r0: float) -> None:
-        self._r0 = r0
-        if not self.armed:
-            self._sliding += 1
-            if self.stuck:
-                self._rearm()
-            return
-        self._sliding = 0
-        d = y - self.y_hold
-        tol = self.slip_tolerance()
-        if self.nudging and d * self._nudge_dir > 0.0:
-            tol = max(tol, self.p.nudge_stop * self._nudge_e0)    # let the nudge's slip run part way
-        if abs(d) > tol:
-            s = 1.0 if d > 0 else -1.0
-            # (2): breakaway revealed F_L = F_h - s F_s; lead beta F_s along the load's motion
-            self.f_target = self.f_filt - s * (1.0 + self.p.slip_lead) * self.stiction
-            self.slips += 1
-            self.armed = False
-            if not self.nudging:
-                # a load-driven slip: fresh nudge budget, but no nudging while the load keeps moving
-                self.nudges = 0
-                self._wait = self._nudge_wait
-            self.nudging = False
-            return
-        self._quiet += 1
-        if self.nudging:
-            # (3): ramp the force towards breakaway; the slip it causes is arrested by (2)
-            self.f_target += self._nudge_dir * self.p.nudge_rate * self.stiction * self.ts
-            if abs(self.f_target - self._nudge_f0) > 3.0 * self.stiction:
-                # no breakaway where the model puts it: give up nudging in this hold
-                self.f_target = self._nudge_f0
-                self.nudging = False
-                self._nudge_dir = 0.0
-                self.nudges = self.p.nudge_max
-            return
-        # refine the hold position (mean of the samples since it stuck)
-        self._n_hold = min(self._n_hold + 1, 1000)
-        self.y_hold += (y - self.y_hold) / self._n_hold
-        e = r0 - self.y_hold
-        tol = max(self.p.nudge_tol, self.p.noise_k * self.noise.sigma)
-        if (self.p.nudge_tol > 0 and self.stiction > 0 and self.nudges < self.p.nudge_max
-                and self._quiet >= max(self.p.settle_periods, self._wait) and abs(e) > tol):
-            self._wait = 0
-            self.nudging = True
-            self.nudges += 1
-            self._nudge_dir = 1.0 if e > 0 else -1.0
-            self._nudge_f0 = self.f_target
-            self._nudge_e0 = abs(e)
+        return supervisor_update(self.settings, self.state, self.hist, self.noise.state, float(ref[0]),
+                                 bool(still), y is not None, 0.0 if y is None else float(y), float(v_est))
 
     def force_rate(self, f_h: float) -> float:
         """(F* - F_h) / (M tau_F): the x3'-unit drive of the force law (1), without leakage."""
-        return (self.f_target - self.f_filt) / (self.mass * self.p.force_tau)
+        return force_rate(self.settings, self.state)
