@@ -147,7 +147,16 @@ class ModelESO:
         self.z = np.zeros(4)
         """Corrected estimate at t_k: [position, velocity, acceleration, disturbance]."""
         self._zp = np.zeros(4)
-        self._k = 0
+        self._kv = np.zeros(1, dtype=np.int64)
+        """Grid cell of the time update (the compiled controller period reads and sets it in place)."""
+
+    @property
+    def _k(self) -> int:
+        return int(self._kv[0])
+
+    @_k.setter
+    def _k(self, k: int) -> None:
+        self._kv[0] = k
 
     def _index(self, y: float) -> int:
         """Grid cell of stroke y (:func:`grid_index`)."""

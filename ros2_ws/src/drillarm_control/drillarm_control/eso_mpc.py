@@ -32,6 +32,7 @@ import math
 import time
 
 import numpy as np
+from drillarm_description.slots import SlotLayout
 from drillarm_msgs_py.diagnostics import ControllerStatus
 from numba import njit
 
@@ -39,11 +40,20 @@ from . import kernels as K
 from .base import StepDiagnostics, check_reference_status, finite_measurement
 from .deadzone import DeadZoneCompensator, dz_command, dz_effective, dz_inverse
 from .delay import DelayCompensatedESO, DelayParams, DriveHistory
-from .eso import ModelESO, _predict
-from .friction_ff import FrictionFeedforward
-from .ltv_mpc import LTVMPC
+from .eso import ModelESO, _correct, _predict, grid_index
+from .friction_ff import FrictionFeedforward, reference_friction_sequence
+from .ltv_mpc import LTVMPC, OUT_FALLBACK, PLAN_LEFT, mpc_period
 from .model import AxisModel
-from .standstill import StandstillParams, StandstillSupervisor
+from .standstill import (
+    StandstillParams,
+    StandstillSupervisor,
+    SupervisorSetting,
+    force_rate,
+    hydraulic_force,
+    rest_position,
+    supervisor_observe,
+    supervisor_update,
+)
 
 __all__ = ["EsoMpcController", "StandstillParams"]
 
@@ -86,12 +96,193 @@ def finish_period(pv, dz_mode, u_dz, width, u_des, i_prev, du_max, u_max, y_est,
     out[FIN_W_FRIC] = w_fric
 
 
+CtrlSlot = SlotLayout.define("CtrlSlot", [(0, (
+    ("P1", "last finite chamber pressure p_1, Pa"),
+    ("P2", "last finite chamber pressure p_2, Pa"),
+    ("U", "effective current of the last period (the MPC's u(k-1)), A"),
+    ("I", "commanded current of the last period, A"),
+    ("U_EFF", "the valve's effective current of the last command (held periods), A"),
+    ("W_FIRST", "its friction feedforward term w_1 (held periods), x3' units"),
+    ("R_PREV", "reference of the last period, rad or m; NaN: none"),
+    ("DROPOUTS", "non-finite measurements so far"),
+    ("IN_ROW", "non-finite measurements in a row"),
+    ("STEPS", "steps that commanded the valve since the reset"),
+    ("WAS_HOLDING", "1: the last step was in the hold"),
+))], module=__name__, summary="State of :class:`EsoMpcController` (Python attributes and the compiled period "
+                              "share it).")
+
+PeriodSetting = SlotLayout.define("PeriodSetting", [(0, (
+    ("N", "reference preview N_p, samples"),
+    ("TS", "control period, s"),
+    ("MAX_DROPOUTS", "dropouts in a row before the valve is closed"),
+    ("STUCK_RESET", "1: reset the ESO to rest while stuck"),
+    ("FORCE_HOLD", "1: the force law holds (0: the MPC regulates to where the axis stands)"),
+    ("FRIC_REF", "1: friction feedforward along the reference (mode 'reference')"),
+    ("AT_STATE", "1: friction at the ESO state (mode 'state')"),
+    ("W_CLIP", "clip of the friction feedforward, x3' units"),
+    ("DZ_MODE", "dead-zone compensation mode code"),
+    ("U_DZ", "valve dead zone, A"),
+    ("DZ_WIDTH", "dead-zone compensation width, A"),
+    ("DU_MAX", "command rate limit per period, A"),
+    ("U_MAX", "command limit, A"),
+    ("GRID0", "first stroke of the ESO grid, m (slew: its one cell)"),
+    ("GRID_STEP", "ESO grid step, m"),
+    ("GRID_N", "ESO grid cells"),
+))], module=__name__, summary="Settings of :func:`eso_mpc_period`.")
+
+PeriodOut = SlotLayout.define("PeriodOut", [(0, (
+    ("LOST", "1: the estimate is lost (dropouts or non-finite): the caller closes the valve"),
+    ("I", "valve command, A"),
+    ("STATUS", "0 ok, 1 rejected input, 2 fallback"),
+    ("HOLDING", "1: in the hold"),
+    ("STUCK", "1: stuck"),
+    ("QP", "1: the MPC ran (its last_info is this period's)"),
+))], module=__name__, summary="Outcome of :func:`eso_mpc_period`.")
+
+_STATUS_CODES = (ControllerStatus.OK, ControllerStatus.REJECTED_INPUT, ControllerStatus.FALLBACK)
+"""ControllerStatus by :data:`PeriodOut` STATUS code."""
+
+
+@njit(cache=True)
+def eso_mpc_period(cs, ps, position, p1, p2, ref, still, pv, ad, g, lc, zp, z, kv, sp, st, hist, nz,
+                   w, w_zero, ref_eff, x0, fin, cfg, work, n_fin, l_off, m_rows, o_px, o_q, o_ax, o_yfree,
+                   o_srsp, p_rows, p_ptr, a_rows, a_ptr, h, ag, f, bu, bl, sense, xs, x, addrs, res_i32,
+                   res_f64, plan, ist, mpc_du_max, mpc_u_max, mout, out):
+    """Steps 1-6 of :meth:`EsoMpcController.step` (module docstring) in one compiled call, for no delay
+    and the DAQP backend set up (``ps``: :class:`PeriodSetting`; ``cs``: :class:`CtrlSlot`, updated;
+    the ESO's, the supervisor's and the MPC's vectors in place; ``out``: :class:`PeriodOut`). The same
+    arithmetic in the same order as the Python step, so both give the same numbers bit for bit
+    (test_control_units). Returns the valve command, A (0 and LOST when the estimate is lost)."""
+    n = int(ps[PeriodSetting.N])
+    ok = math.isfinite(position) and math.isfinite(p1) and math.isfinite(p2)
+    k = kv[0]
+    grid0, gstep, gn = ps[PeriodSetting.GRID0], ps[PeriodSetting.GRID_STEP], int(ps[PeriodSetting.GRID_N])
+    y = 0.0
+    if ok:
+        y = position
+        cs[CtrlSlot.P1] = p1
+        cs[CtrlSlot.P2] = p2
+        _correct(ad[k], lc[k], zp, y, z)
+        cs[CtrlSlot.IN_ROW] = 0.0
+        status = 0
+    else:
+        for j in range(4):
+            z[j] = zp[j]
+        cs[CtrlSlot.DROPOUTS] += 1.0
+        cs[CtrlSlot.IN_ROW] += 1.0
+        status = 1
+    k = grid_index(z[0], grid0, gstep, gn)
+    kv[0] = k
+    pm1, pm2 = cs[CtrlSlot.P1], cs[CtrlSlot.P2]
+    f_h = hydraulic_force(sp, pm1, pm2)
+    stuck = False
+    if ok and sp[SupervisorSetting.ENABLED] != 0.0:
+        stuck = supervisor_observe(sp, st, hist, nz, y, f_h)
+        if stuck and ps[PeriodSetting.STUCK_RESET] != 0.0:
+            z[0], z[1], z[2] = rest_position(hist), 0.0, 0.0
+            z[3] = K.stuck_disturbance(pv, pm1, pm2)
+    out[PeriodOut.STATUS] = status
+    out[PeriodOut.STUCK] = 1.0 if stuck else 0.0
+    if cs[CtrlSlot.IN_ROW] > ps[PeriodSetting.MAX_DROPOUTS] or not (
+            math.isfinite(z[0]) and math.isfinite(z[1]) and math.isfinite(z[2]) and math.isfinite(z[3])):
+        out[PeriodOut.LOST] = 1.0
+        return 0.0
+    out[PeriodOut.LOST] = 0.0
+    r_prev = cs[CtrlSlot.R_PREV]
+    if r_prev != r_prev:
+        r_prev = 2.0 * ref[0] - ref[1]
+    ts = ps[PeriodSetting.TS]
+    if ps[PeriodSetting.FRIC_REF] != 0.0:
+        reference_friction_sequence(pv, ref, r_prev, ts, n, ps[PeriodSetting.W_CLIP], w)
+    else:
+        for j in range(n):
+            w[j] = 0.0
+    cs[CtrlSlot.R_PREV] = ref[0]
+    y_est = z[0]
+    holding = supervisor_update(sp, st, hist, nz, ref[0], still, ok, y, z[1])
+    if holding and cs[CtrlSlot.WAS_HOLDING] == 0.0:
+        for j in range(plan.size):                # a stale plan must not be shifted in later
+            plan[j] = 0.0
+        ist[PLAN_LEFT] = 0
+    cs[CtrlSlot.WAS_HOLDING] = 1.0 if holding else 0.0
+    w_seq = w
+    qp = False
+    if holding and ps[PeriodSetting.FORCE_HOLD] != 0.0:
+        w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
+        rate = force_rate(sp, st) - w_s
+        b = K.model_b(pv, y_est, pm1, pm2, rate)
+        u_des = rate / b if b > 0.0 else 0.0
+        w_seq = w_zero
+    else:
+        ref_e = ref
+        if holding:
+            z[3] = K.stuck_disturbance(pv, pm1, pm2)
+            for j in range(ref_eff.size):
+                ref_eff[j] = y_est
+            ref_e = ref_eff
+            w_seq = w_zero
+        x0[0], x0[1], x0[2] = z[0], z[1], z[2]
+        u_prev = cs[CtrlSlot.U]
+        du = mpc_period(pv, cfg, x0, z[3], u_prev, pm1, pm2, w_seq, ref_e, work, n_fin, l_off, m_rows, o_px,
+                        o_q, o_ax, o_yfree, o_srsp, p_rows, p_ptr, a_rows, a_ptr, h, ag, f, bu, bl, sense, xs,
+                        x, addrs, res_i32, res_f64, plan, ist, mpc_du_max, mpc_u_max, mout)
+        u_des = u_prev + du
+        qp = True
+        if mout[OUT_FALLBACK] != 0.0 and status == 0:
+            out[PeriodOut.STATUS] = 2
+    finish_period(pv, int(ps[PeriodSetting.DZ_MODE]), ps[PeriodSetting.U_DZ], ps[PeriodSetting.DZ_WIDTH],
+                  u_des, cs[CtrlSlot.I], ps[PeriodSetting.DU_MAX], ps[PeriodSetting.U_MAX], y_est, pm1, pm2,
+                  w_seq[0], ps[PeriodSetting.AT_STATE] != 0.0, z, True, ad, g, k, zp, fin)
+    i = fin[FIN_I]
+    cs[CtrlSlot.I] = i
+    cs[CtrlSlot.U] = fin[FIN_U]
+    cs[CtrlSlot.U_EFF] = fin[FIN_U_EFF]
+    cs[CtrlSlot.W_FIRST] = w_seq[0]
+    cs[CtrlSlot.STEPS] += 1.0
+    out[PeriodOut.I] = i
+    out[PeriodOut.HOLDING] = 1.0 if holding else 0.0
+    out[PeriodOut.QP] = 1.0 if qp else 0.0
+    return i
+
+
+def _ctrl_field(slot: CtrlSlot, kind: type, doc: str) -> property:
+    """One slot of the controller's state vector as an attribute of type ``kind``."""
+    def get(self):
+        return kind(self._cs[slot])
+
+    def put(self, v) -> None:
+        self._cs[slot] = v
+    return property(get, put, doc=doc)
+
+
 class EsoMpcController:
     """ESO + LTV-MPC (+ friction feedforward, dead-zone compensation, standstill force hold)."""
+
+    _p1 = _ctrl_field(CtrlSlot.P1, float, "Last finite chamber pressure p_1, Pa.")
+    _p2 = _ctrl_field(CtrlSlot.P2, float, "Last finite chamber pressure p_2, Pa.")
+    u = _ctrl_field(CtrlSlot.U, float, "Effective current of the last period, A.")
+    i = _ctrl_field(CtrlSlot.I, float, "Commanded current of the last period, A.")
+    _u_eff = _ctrl_field(CtrlSlot.U_EFF, float, "The valve's effective current of the last command, A.")
+    _w_first = _ctrl_field(CtrlSlot.W_FIRST, float, "Its friction feedforward term w_1, x3' units.")
+    dropouts = _ctrl_field(CtrlSlot.DROPOUTS, int, "Non-finite measurements so far.")
+    dropouts_in_row = _ctrl_field(CtrlSlot.IN_ROW, int, "Non-finite measurements in a row.")
+    steps = _ctrl_field(CtrlSlot.STEPS, int, "Steps that commanded the valve since the reset.")
+    _was_holding = _ctrl_field(CtrlSlot.WAS_HOLDING, bool, "The last step was in the hold.")
+
+    @property
+    def r_prev(self) -> float | None:
+        """Reference of the last period, rad or m (None: none since the reset or a held gap)."""
+        r = float(self._cs[CtrlSlot.R_PREV])
+        return None if math.isnan(r) else r
+
+    @r_prev.setter
+    def r_prev(self, r: float | None) -> None:
+        self._cs[CtrlSlot.R_PREV] = math.nan if r is None else r
 
     def __init__(self, model: AxisModel, eso: ModelESO, mpc: LTVMPC, friction: FrictionFeedforward,
                  deadzone: DeadZoneCompensator, standstill: StandstillParams, ts: float,
                  max_dropouts: int = 50, delay: DelayParams | None = None):
+        self._cs = np.zeros(CtrlSlot.vector_size())
         self.delay = (delay or DelayParams()).validate()
         self._n_delay = self.delay.periods
         if self._n_delay > 0:
@@ -119,6 +310,20 @@ class EsoMpcController:
         base_eso = eso if self._n_delay == 0 else None
         self._eso_tables = ((base_eso._ad, base_eso._g, base_eso._zp) if base_eso is not None
                             else (np.zeros((1, 4, 4)), np.zeros((1, 4)), np.zeros(4)))
+        self._ps = PeriodSetting.pack(
+            N=self.preview, TS=self.ts, MAX_DROPOUTS=self.max_dropouts,
+            STUCK_RESET=float(standstill.stuck_reset), FORCE_HOLD=float(standstill.force_hold),
+            FRIC_REF=float(friction.mode == "reference"), AT_STATE=float(friction.at_state),
+            W_CLIP=friction.w_clip, DZ_MODE=deadzone.code, U_DZ=deadzone.u_dz, DZ_WIDTH=deadzone.width,
+            DU_MAX=self.du_max, U_MAX=self.u_max,
+            GRID0=float(eso.grid[0]) if base_eso is not None else 0.0,
+            GRID_STEP=eso.grid_step if base_eso is not None else 1.0,
+            GRID_N=eso.grid.size if base_eso is not None else 1)
+        self._pout = np.zeros(PeriodOut.vector_size())
+        self._period_args: tuple | None = None
+        self.compiled_period = True
+        """Run each period as one compiled call where that path exists (:func:`eso_mpc_period`: no delay,
+        the DAQP backend set up, no ``qp_hook``); False: always the Python step (the tests compare them)."""
         self.reset(0.5 * (model.y_min + model.y_max), model.p_s / 2, model.p_s / 2)
 
     def reset(self, position: float, p1: float, p2: float) -> None:
@@ -146,6 +351,8 @@ class EsoMpcController:
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
         r, still = check_reference_status(ref, self.preview)
+        if self.compiled_period and self._n_delay == 0 and self.mpc.compiled_ready():
+            return self._step_compiled(position, p1, p2, r, still, t0)
         n = self.preview
         pv, sup = self.model.pv, self.supervisor
         ok = finite_measurement(position, p1, p2)
@@ -239,6 +446,45 @@ class EsoMpcController:
         d.set_z(z)
         d.solve_time_s = time.perf_counter() - t0
         return i
+
+    def _step_compiled(self, position, p1, p2, r: np.ndarray, still: bool, t0: float) -> float:
+        """:meth:`step` as one compiled call (:func:`eso_mpc_period`; no delay, DAQP set up)."""
+        pos, q1, q2 = position, p1, p2
+        if not finite_measurement(pos, q1, q2):
+            pos = q1 = q2 = math.nan                # a dropout, whatever the caller passed
+        if not r.flags.c_contiguous:
+            r = np.ascontiguousarray(r)
+        args = self._period_args
+        if args is None:
+            eso, sup, mpc = self.eso, self.supervisor, self.mpc
+            args = self._period_args = (
+                self.model.pv, eso._ad, eso._g, eso._lc, eso._zp, eso.z, eso._kv, sup.settings, sup.state,
+                sup.hist, sup.noise.state, self._w, self._w_zero, self._ref_eff, self._x0, self._fin,
+                mpc._cfg, *mpc.compiled_args())
+        out = self._pout
+        i = eso_mpc_period(self._cs, self._ps, float(pos), float(q1), float(q2), r, still, *args, out)
+        status = _STATUS_CODES[int(out[PeriodOut.STATUS])]
+        if out[PeriodOut.LOST] != 0.0:
+            return self._lost(position, self.eso.z, status, t0)
+        d = self.diagnostics
+        holding = out[PeriodOut.HOLDING] != 0.0
+        if out[PeriodOut.QP] != 0.0:
+            mpc = self.mpc
+            mpc.finish_compiled(time.perf_counter() - t0)
+            info = mpc.last_info
+        else:
+            info = _HOLD_INFO
+        sup = self.supervisor
+        d.status, d.qp_status, d.iterations = status, info["qp_status"], info["iterations"]
+        d.qp_solve_time_s, d.qp_run_time_s = info["osqp_solve_time_s"], info["osqp_run_time_s"]
+        d.fallbacks, d.rejected_inputs, d.holding = self.mpc.fallbacks, self.dropouts, holding
+        d.stuck = out[PeriodOut.STUCK] != 0.0
+        d.u_effective_A, d.friction_ff = self.u, float(self._w[0])
+        d.hold_entries, d.slips, d.hold_force_target = sup.entries, sup.slips, sup.f_target
+        d.noise_sigma = sup.noise.sigma
+        d.set_z(self.eso.z)
+        d.solve_time_s = time.perf_counter() - t0
+        return float(i)
 
     def hold(self, periods: int) -> None:
         """The plant held the last command for ``periods`` periods whose samples were not answered

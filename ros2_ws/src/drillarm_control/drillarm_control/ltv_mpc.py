@@ -531,6 +531,7 @@ class LTVMPC:
         self._out = np.zeros(OUT_SIZE)
         o = _work_offsets(params.Np, params.Nc)
         self._o_px, self._o_q, self._o_ax, self._o_yfree, self._o_srsp = o[0], o[1], o[2], o[5], o[6]
+        self._compiled_args: tuple | None = None
         self.qp_hook: Callable[[LTVMPC], None] | None = None
         """Called with the MPC after each QP is built and before it is checked and solved (offline
         studies: scripts/bench_qp.py captures the QPs, the tests inject bad ones); None in service."""
@@ -568,35 +569,54 @@ class LTVMPC:
         effective current of the last period (A), ``w_seq`` the known disturbance at
         t_k .. t_k+(Np-1) Ts, ``ref`` the reference at t_k .. t_k+Np Ts.
         """
-        pr = self.params
-        be = self.backend
-        out = self._out
-        li = self.last_info
         t0 = time.perf_counter()
-        if self.qp_hook is None and type(be) is DaqpBackend and be._ws.ready:
+        if self.compiled_ready():
             # the whole period in one compiled call (build, DAQP through its C API, plan)
-            ws = be._ws
             du = mpc_period(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
-                            w_seq, ref, self._work,
-                            self._n_fin, self._l_off, self.n_con, self._o_px, self._o_q, self._o_ax,
-                            self._o_yfree, self._o_srsp, be.p_rows, be.p_ptr, be.a_rows, be.a_ptr,
-                            be.h, be.ag, be.f, be.bu, be.bl, be.sense, be._xs, be.x, be.addrs, ws.res_i32,
-                            ws.res_f64, self.plan, self._ist, pr.du_max, pr.u_max, out)
-            wall = time.perf_counter() - t0
-            if out[OUT_INPUTS_OK] != 0.0:
-                be.read_out(out)
-                li["qp_status"], li["iterations"] = be.status, be.iterations
-                li["osqp_solve_time_s"] = be.solve_time_s
-            else:
-                li["qp_status"], li["iterations"], li["osqp_solve_time_s"] = "invalid_qp", 0, 0.0
-            li["osqp_run_time_s"] = wall
+                            w_seq, ref, *self.compiled_args())
+            self.finish_compiled(time.perf_counter() - t0)
         else:
             du = self._solve_stepwise(x0, z4, u_prev, p1, p2, w_seq, ref)
-            wall = time.perf_counter() - t0
+            self._finish_info(time.perf_counter() - t0)
+        return du
+
+    def compiled_ready(self) -> bool:
+        """True when a period can run as one compiled call (:func:`mpc_period`): the DAQP backend with
+        its workspace set up (by the first, stepwise solve) and no ``qp_hook``."""
+        be = self.backend
+        return self.qp_hook is None and type(be) is DaqpBackend and be._ws.ready
+
+    def compiled_args(self) -> tuple:
+        """The arguments of :func:`mpc_period` after ``ref``: this MPC's and its backend's arrays, which
+        live as long as they do (only once :meth:`compiled_ready`)."""
+        if self._compiled_args is None:
+            be, pr = self.backend, self.params
+            ws = be._ws
+            self._compiled_args = (
+                self._work, self._n_fin, self._l_off, self.n_con, self._o_px, self._o_q, self._o_ax,
+                self._o_yfree, self._o_srsp, be.p_rows, be.p_ptr, be.a_rows, be.a_ptr, be.h, be.ag, be.f,
+                be.bu, be.bl, be.sense, be._xs, be.x, be.addrs, ws.res_i32, ws.res_f64, self.plan, self._ist,
+                pr.du_max, pr.u_max, self._out)
+        return self._compiled_args
+
+    def finish_compiled(self, wall: float) -> None:
+        """``last_info`` after a compiled :func:`mpc_period` (here or inside the controller's compiled
+        period) that took ``wall`` seconds."""
+        out, li, be = self._out, self.last_info, self.backend
+        if out[OUT_INPUTS_OK] != 0.0:
+            be.read_out(out)
+            li["qp_status"], li["iterations"] = be.status, be.iterations
+            li["osqp_solve_time_s"] = be.solve_time_s
+        else:
+            li["qp_status"], li["iterations"], li["osqp_solve_time_s"] = "invalid_qp", 0, 0.0
+        li["osqp_run_time_s"] = wall
+        self._finish_info(wall)
+
+    def _finish_info(self, wall: float) -> None:
+        li, out = self.last_info, self._out
         li["fallback"] = FALLBACKS[int(out[OUT_FALLBACK])]
         li["osqp_wall_s"] = wall
         li["predicted_y1"] = float(out[OUT_PREDICTED_Y1])
-        return du
 
     def _solve_stepwise(self, x0, z4, u_prev, p1, p2, w_seq, ref) -> float:
         """The period in steps (the first DAQP solve sets its workspace up; OSQP; a ``qp_hook``)."""
