@@ -436,15 +436,7 @@ class EsoMpcController:
             w_s = K.model_xi(pv, y_est, pm1, pm2) + K.stuck_disturbance(pv, pm1, pm2)
             self._force_drives.push(b * u_eff + w_s)
         self.steps += 1
-        d = self.diagnostics
-        d.status, d.qp_status, d.iterations = status, info["qp_status"], info["iterations"]
-        d.qp_solve_time_s, d.qp_run_time_s = info["osqp_solve_time_s"], info["osqp_run_time_s"]
-        d.fallbacks, d.rejected_inputs, d.holding, d.stuck = self.mpc.fallbacks, self.dropouts, holding, stuck
-        d.u_effective_A, d.friction_ff = self.u, float(self._w[0])
-        d.hold_entries, d.slips, d.hold_force_target = sup.entries, sup.slips, sup.f_target
-        d.noise_sigma = sup.noise.sigma
-        d.set_z(z)
-        d.solve_time_s = time.perf_counter() - t0
+        self._record(status, info, holding, stuck, z, t0)
         return i
 
     def _step_compiled(self, position, p1, p2, r: np.ndarray, still: bool, t0: float) -> float:
@@ -466,25 +458,29 @@ class EsoMpcController:
         status = _STATUS_CODES[int(out[PeriodOut.STATUS])]
         if out[PeriodOut.LOST] != 0.0:
             return self._lost(position, self.eso.z, status, t0)
-        d = self.diagnostics
-        holding = out[PeriodOut.HOLDING] != 0.0
         if out[PeriodOut.QP] != 0.0:
             mpc = self.mpc
             mpc.finish_compiled(time.perf_counter() - t0)
             info = mpc.last_info
         else:
             info = _HOLD_INFO
-        sup = self.supervisor
+        self._record(status, info, out[PeriodOut.HOLDING] != 0.0, out[PeriodOut.STUCK] != 0.0, self.eso.z,
+                     t0)
+        return float(i)
+
+    def _record(self, status: ControllerStatus, info: dict, holding: bool, stuck: bool, z: np.ndarray,
+                t0: float) -> None:
+        """The diagnostics of a step that commanded the valve (both paths; ``info``: the MPC's
+        ``last_info`` or the hold's; ``z``: the estimate the step used)."""
+        d, sup = self.diagnostics, self.supervisor
         d.status, d.qp_status, d.iterations = status, info["qp_status"], info["iterations"]
         d.qp_solve_time_s, d.qp_run_time_s = info["osqp_solve_time_s"], info["osqp_run_time_s"]
-        d.fallbacks, d.rejected_inputs, d.holding = self.mpc.fallbacks, self.dropouts, holding
-        d.stuck = out[PeriodOut.STUCK] != 0.0
+        d.fallbacks, d.rejected_inputs, d.holding, d.stuck = self.mpc.fallbacks, self.dropouts, holding, stuck
         d.u_effective_A, d.friction_ff = self.u, float(self._w[0])
         d.hold_entries, d.slips, d.hold_force_target = sup.entries, sup.slips, sup.f_target
         d.noise_sigma = sup.noise.sigma
-        d.set_z(self.eso.z)
+        d.set_z(z)
         d.solve_time_s = time.perf_counter() - t0
-        return float(i)
 
     def hold(self, periods: int) -> None:
         """The plant held the last command for ``periods`` periods whose samples were not answered
