@@ -25,6 +25,11 @@ With d + c = 0 (the default) nothing of this runs and the step is today's, bit f
 
 The step is a deterministic function of its inputs (wall-clock time only lands in the
 diagnostics), so the ROS lockstep graph reproduces :func:`simulate.simulate` bit for bit.
+
+Two forms of the same period. With no delay and the DAQP backend set up, :meth:`EsoMpcController.step`
+runs the period as one compiled call (:func:`eso_mpc_period`). Otherwise it runs the Python step
+below it: a delay model, OSQP, a ``qp_hook``, and the first period, which sets DAQP up. Both call the
+same kernels in the same order and give the same numbers bit for bit (test_compiled_period).
 """
 from __future__ import annotations
 
