@@ -157,7 +157,7 @@ def eso_mpc_period(cs, ps, position, p1, p2, ref, still, pv, ad, g, lc, zp, z, k
     and the DAQP backend set up (``ps``: :class:`PeriodSetting`; ``cs``: :class:`CtrlSlot`, updated;
     the ESO's, the supervisor's and the MPC's vectors in place; ``out``: :class:`PeriodOut`). The same
     arithmetic in the same order as the Python step, so both give the same numbers bit for bit
-    (test_control_units). Returns the valve command, A (0 and LOST when the estimate is lost)."""
+    (test_compiled_period). Returns the valve command, A (0 and LOST when the estimate is lost)."""
     n = int(ps[PeriodSetting.N])
     ok = math.isfinite(position) and math.isfinite(p1) and math.isfinite(p2)
     k = kv[0]

@@ -272,6 +272,12 @@ def _max(a, b):
 
 
 @njit(cache=True)
+def noise_tolerance(sp, nz, tol):
+    """A configured tolerance widened to the noise: max(tol, noise_k sigma) (module docstring)."""
+    return _max(tol, sp[SupervisorSetting.NOISE_K] * (nz[NoiseSlot.Q] * _MEDIAN_TO_SIGMA))
+
+
+@njit(cache=True)
 def python_float_sum(a):
     """sum(a) of a float sequence exactly as CPython >= 3.12 computes it (Neumaier compensation)."""
     f = 0.0
@@ -322,8 +328,7 @@ def supervisor_observe(sp, st, hist, nz, y, f_h):
     hist[hi] = y
     if st[SupervisorSlot.N_HIST] < n:
         st[SupervisorSlot.N_HIST] += 1.0
-    sigma = nz[NoiseSlot.Q] * _MEDIAN_TO_SIGMA
-    tol = _max(sp[SupervisorSetting.STUCK_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    tol = noise_tolerance(sp, nz, sp[SupervisorSetting.STUCK_TOL])
     lo = hist[0]
     up = hist[0]
     for i in range(1, n):
@@ -374,9 +379,8 @@ def _track_slips(sp, st, hist, nz, y, r0):
             _rearm(sp, st, hist)
         return
     st[SupervisorSlot.SLIDING] = 0.0
-    sigma = nz[NoiseSlot.Q] * _MEDIAN_TO_SIGMA
     d = y - st[SupervisorSlot.Y_HOLD]
-    tol = _max(sp[SupervisorSetting.SLIP_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    tol = noise_tolerance(sp, nz, sp[SupervisorSetting.SLIP_TOL])
     stiction = sp[SupervisorSetting.STICTION]
     if st[SupervisorSlot.NUDGING] != 0.0 and d * st[SupervisorSlot.NUDGE_DIR] > 0.0:
         # let the nudge's slip run part way
@@ -412,7 +416,7 @@ def _track_slips(sp, st, hist, nz, y, r0):
     st[SupervisorSlot.N_HOLD] = n_hold if n_hold <= 1000.0 else 1000.0
     st[SupervisorSlot.Y_HOLD] += (y - st[SupervisorSlot.Y_HOLD]) / st[SupervisorSlot.N_HOLD]
     e = r0 - st[SupervisorSlot.Y_HOLD]
-    tol = _max(sp[SupervisorSetting.NUDGE_TOL], sp[SupervisorSetting.NOISE_K] * sigma)
+    tol = noise_tolerance(sp, nz, sp[SupervisorSetting.NUDGE_TOL])
     if (sp[SupervisorSetting.NUDGE_TOL] > 0 and stiction > 0
             and st[SupervisorSlot.NUDGES] < sp[SupervisorSetting.NUDGE_MAX]
             and st[SupervisorSlot.QUIET] >= _max(sp[SupervisorSetting.SETTLE], st[SupervisorSlot.WAIT])
@@ -544,9 +548,6 @@ class StandstillSupervisor:
     def rest_position(self) -> float:
         """Best estimate of where a stuck axis stands: the mean of the last samples."""
         return rest_position(self.hist)
-
-    def slip_tolerance(self) -> float:
-        return max(self.p.slip_tol, self.p.noise_k * self.noise.sigma)
 
     def update(self, ref: np.ndarray, n: int, y: float | None, v_est: float,
                still: bool | None = None) -> bool:
