@@ -38,8 +38,11 @@ PERIOD_S = 0.001
 def with_delay(config: ControllerConfig, measurement_periods: int, compensate: bool = True,
                command_periods: int = 0) -> ControllerConfig:
     """``config`` with the delay section of every axis replaced."""
-    dp = DelayParams(measurement_periods, command_periods, compensate).validate()
-    axes = {a: replace(ac, sections={**ac.sections, "delay": dp}) for a, ac in config.axes.items()}
+    axes = {}
+    for a, ac in config.axes.items():
+        dp = replace(ac.sections.get("delay", DelayParams()), measurement_periods=measurement_periods,
+                     command_periods=command_periods, compensate=compensate).validate()
+        axes[a] = replace(ac, sections={**ac.sections, "delay": dp})
     return replace(config, axes=axes)
 
 

@@ -34,7 +34,7 @@ def test_delay_section_defaults_to_no_delay_and_round_trips():
     cfg = load_config("pltv_mpc")
     for a in cfg.axes:
         dp = cfg.axis(a).get("delay")
-        assert dp == DelayParams() and dp.periods == 0
+        assert dp.measurement_periods == dp.command_periods == dp.periods == 0 and dp.compensate
         flat = flatten_axis(cfg, a)
         assert flat[f"{a}.delay.measurement_periods"] == 0 and flat[f"{a}.delay.compensate"] is True
 
@@ -46,6 +46,7 @@ def test_delay_section_defaults_to_no_delay_and_round_trips():
     ({"command_periods": -2}, "command_periods"),
     ({"measurement_periods": MAX_DELAY_PERIODS, "command_periods": 1}, "<="),
     ({"compensate": "yes"}, "true/false"),
+    ({"stuck_band": -0.1}, "stuck_band"),
     ({"period_ms": 3}, "unknown key"),
 ])
 def test_bad_delay_settings_raise_with_the_reason(bad, reason):
@@ -193,6 +194,94 @@ def test_stuck_reset_restarts_the_prediction_from_rest_with_the_buffered_command
         late.correct(0.31)
     late.assign_rest(np.array([0.31, 0.0, 0.0, 0.0]))
     assert late.z[0] > 0.31 and late.z[1] > 0.0          # the window's commands push it forward
+
+
+def _stuck_window(band: float, drive: float, n: int = 8) -> DelayCompensatedESO:
+    """A slew ESO delayed n periods whose window holds n equal ready drives (x3' units), then a
+    stuck reset at 0.31 rad with the stuck prediction's band (x3 units)."""
+    late = DelayCompensatedESO(ModelESO(build_model("slew"), 100.0, TS), n)
+    late.stiction_band = band
+    late.reset(0.31)
+    for _ in range(n):
+        late.correct(0.31)
+        late.predict(1.0, 0.0, drive)
+    late.correct(0.31)
+    late.assign_rest(np.array([0.31, 0.0, 0.0, 0.0]))
+    return late
+
+
+def test_stuck_prediction_keeps_a_stuck_axis_at_rest_inside_the_band_and_frees_it_beyond():
+    """4.5-5 (Karnopp in the prediction): from a stuck reset, drives whose built-up acceleration
+    stays inside +-band leave the predicted axis exactly where it stuck, at rest (the plain
+    prediction moves it: that is what left bolt_pattern's slew stuck short of a hole with 5 ms);
+    drives that build more break it loose, with the excess, so it moves less than with no band
+    (a stuck axis builds x3 faster than a moving one: motion relieves the pressure, the -a1 x2 term)."""
+    n, drive = 8, 2.0                               # x3 after j steps ~ j Ts drive: 0.016 rad/s^2 at most
+    plain = _stuck_window(0.0, drive, n)
+    assert plain.z[0] > 0.31 and plain.z[1] > 0.0
+    held = _stuck_window(1.0, drive, n)             # band far above what the window builds
+    assert held.z[0] == 0.31 and held.z[1] == 0.0 and held.z[2] > 0.0
+    assert np.array_equal(held.delayed, [0.31, 0.0, 0.0, 0.0])      # the past ESO is untouched by the band
+    freed = _stuck_window(0.5 * plain.z[2], drive, n)  # crossed half way through the window
+    assert 0.31 < freed.z[0] < plain.z[0] and 0.0 < freed.z[1] < plain.z[1]
+    assert 0.0 < freed.z[2] < held.z[2] - 0.25 * plain.z[2]    # it goes on with the excess over the band
+    # the band only acts on a stuck reset: the ordinary period's prediction is the plain one
+    moving = DelayCompensatedESO(ModelESO(build_model("slew"), 100.0, TS), n)
+    moving.stiction_band = 1.0
+    moving.reset(0.31)
+    for _ in range(n):
+        moving.correct(0.31)
+        moving.predict(1.0, 0.0, drive)
+    ref = DelayCompensatedESO(ModelESO(build_model("slew"), 100.0, TS), n)
+    ref.reset(0.31)
+    for _ in range(n):
+        ref.correct(0.31)
+        ref.predict(1.0, 0.0, drive)
+    assert np.array_equal(moving.correct(0.31), ref.correct(0.31))
+
+
+def test_stuck_band_is_a_fraction_of_the_breakaway_force_per_axis():
+    """delay.stuck_band: validated 0..1, 0 switches the stuck prediction off; the controller turns it
+    into F_s / M in x3 units (the supervisor's F_s and M) only when it predicts over a delay."""
+    with pytest.raises(ValueError, match="stuck_band"):
+        DelayParams(5, stuck_band=1.5).validate()
+    cfg = load_config("pltv_mpc")
+    assert cfg.axis("slew").get("delay").stuck_band == 0.5
+    assert cfg.axis("pitch").get("delay").stuck_band == 0.25
+    for axis in ("slew", "pitch"):
+        c = make_controller(axis, _with_delay("pltv_mpc", measurement_periods=5, stuck_band=0.5))
+        sup = c.supervisor
+        assert sup.stiction > 0
+        assert c.eso.stiction_band == pytest.approx(0.5 * sup.stiction / sup.mass, rel=1e-15)
+        off = make_controller(axis, _with_delay("pltv_mpc", measurement_periods=5, stuck_band=0.0))
+        assert off.eso.stiction_band == 0.0
+
+
+def test_hold_entry_uses_the_velocity_of_the_sample_instant():
+    """With a delay the stuck test sees samples up to t_(k-d), so the hold-entry velocity test takes
+    the velocity estimated for t_(k-d), not the prediction to t_k (which knows no stiction beyond the
+    band and moves a stuck axis the valve keeps pushing; bolt_pattern's pitch never re-entered its
+    hold with 5 ms). A stuck axis under a steady push enters the hold; the same with the predicted
+    velocity would not."""
+    from dataclasses import replace
+    cfg = _with_delay("pltv_mpc", measurement_periods=5, stuck_band=0.0)
+    ac = cfg.axes["pitch"]
+    # an entry velocity bound of 0.1 mm/s: below what the prediction shows here (~0.3 mm/s), far above
+    # the zero the stuck reset gives the sample instant
+    st = replace(ac.get("standstill"), velocity=1.0e-4).validate()
+    cfg = replace(cfg, axes={**cfg.axes, "pitch": replace(ac, sections={**ac.sections, "standstill": st})})
+    c = make_controller("pitch", cfg)
+    y, p1, p2 = 0.05, 9.0e6, 4.0e6
+    c.reset(y, p1, p2)
+    ref = np.full(c.preview + 1, y + 1.0e-5)          # 10 um off a still reference: inside the window
+    held = False
+    v_pred = []
+    for _ in range(200):
+        c.step(y, p1, p2, ref)
+        v_pred.append(abs(float(c.eso.z[1])))
+        held = held or c.supervisor.holding
+    assert held, "a stuck axis inside the window must enter the hold"
+    assert max(v_pred) > c.sp.velocity, "the test needs a prediction that moves (else it cannot fail)"
 
 
 def test_prediction_on_the_pitch_grid_takes_each_step_at_its_own_stroke():

@@ -29,7 +29,6 @@ import numpy as np
 import pytest
 from drillarm_bringup.metrics import dwell_end_errors
 from drillarm_control.configs import load_config
-from drillarm_control.delay import DelayParams
 from drillarm_plant.scenarios import load_scenario
 from drillarm_sim.simulate import hold_windows, simulate
 
@@ -48,8 +47,8 @@ RUNS = [  # (scenario, plant delay, model delay), periods of 1 ms
 
 def _config(d: int):
     cfg = load_config("pltv_mpc")
-    dp = DelayParams(d).validate()
-    axes = {a: replace(ac, sections={**ac.sections, "delay": dp}) for a, ac in cfg.axes.items()}
+    axes = {a: replace(ac, sections={**ac.sections, "delay": replace(ac.get("delay"), measurement_periods=d)
+                                     .validate()}) for a, ac in cfg.axes.items()}
     return replace(cfg, axes=axes)
 
 
@@ -124,10 +123,10 @@ def test_wrong_delay_parameter_stays_stable(runs, scenario, axis, d_model):
 
 
 @pytest.mark.parametrize("axis", [
-    pytest.param("slew", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 9.1e-5 rad > 7.0e-5 (MEAE 2.5x, met)")),
+    "slew",
     pytest.param("pitch", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 5.8e-5 m > 1.5e-5, MEAE 8x no-delay"))])
+        strict=True, reason="not met yet: worst end-of-dwell |e| 2.3e-5 m > 1.5e-5 (1 of 3 holes), MEAE 4.7x "
+                            "no-delay: a nudge's slip (~20-30 um) is seen 5 ms late, too late to arrest"))])
 def test_bolt_pattern_settles_at_every_hole_with_5_ms(runs, axis):
     ref, fig = runs[("bolt_pattern", 0, 0)][axis], runs[("bolt_pattern", 5, 5)][axis]
     tol = _settle_tolerance(axis)
@@ -139,9 +138,9 @@ def test_bolt_pattern_settles_at_every_hole_with_5_ms(runs, axis):
 
 @pytest.mark.parametrize("axis", [
     pytest.param("slew", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 1.6e-4 rad > 7.0e-5 (MEAE 1.5e-4)")),
+        strict=True, reason="not met yet: worst end-of-dwell |e| 1.4e-4 rad > 7.0e-5 (MEAE 1.4e-4)")),
     pytest.param("pitch", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 1.1e-4 m > 1.5e-5 (MEAE 7.8e-5)"))])
+        strict=True, reason="not met yet: worst end-of-dwell |e| 3.2e-5 m > 1.5e-5 (MEAE 2.0e-5)"))])
 def test_bolt_pattern_stays_settled_with_20_ms(runs, axis):
     """No limit cycle at 20 ms on the field case: every dwell ends settled."""
     fig = runs[("bolt_pattern", 20, 20)][axis]

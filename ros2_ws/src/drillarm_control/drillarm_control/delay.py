@@ -16,7 +16,10 @@ delay, 0 offline). The compensation is the Smith predictor in state space (SPEC 
 3. pressure-aware drives (:meth:`DelayCompensatedESO.push_command`, what the controller uses):
    the buffer keeps each command's effective current and its pressure-free known terms, and
    b(p) u + xi(p) is re-evaluated every period with the newest pressure sample (4.5-3);
-   :meth:`DelayCompensatedESO.predict` keeps ready drives instead (the :class:`ModelESO` call).
+   :meth:`DelayCompensatedESO.predict` keeps ready drives instead (the :class:`ModelESO` call);
+4. stuck prediction (4.5-5, :meth:`DelayCompensatedESO.assign_rest`): after a stuck reset the
+   prediction keeps the axis at rest while the acceleration its drives build up stays within
+   ``stiction_band`` (a share of F_s / M), and lets it break loose with the excess beyond.
 
 With n = 0 every call goes straight to the wrapped :class:`ModelESO` (no arithmetic of its
 own), so a controller without delay is bit for bit today's.
@@ -60,6 +63,11 @@ class DelayParams:
                                "predictor); false: the controller ignores the delay, for comparison "
                                "(SPEC 4.5)",
                                read_only=False)
+    stuck_band: float = setting(0.0, "Stuck prediction (Karnopp, SPEC 4.5-5): a stuck axis stays stuck "
+                                "in the prediction over the delay while the force its buffered drives "
+                                "build up stays within this fraction of the friction model's breakaway "
+                                "force F_s (the share of the friction band assumed left); 0: the "
+                                "prediction knows no stiction", unit="1", range=(0.0, 1.0), read_only=False)
 
     def validate(self, prefix: str = "delay") -> DelayParams:
         """Each field against its schema, then d + c <= MAX_DELAY_PERIODS."""
@@ -91,19 +99,43 @@ def _buffered_drive(pv, fresh, drives, us, ws, head, n, j, pos, p1, p2):
 
 @njit(cache=True)
 def advance_delayed(pv, ad, g, grid0, grid_step, grid_n, k_eso, z_eso, zp_eso, fresh, drives, us, ws,
-                    head, n, p1, p2, x, tmp):
+                    head, n, p1, p2, x, tmp, band):
     """Steps 1-2 of the module docstring in one compiled call: the past ESO's time update over
     [t_(k-d), t_(k-d+1)] (its prior into ``zp_eso``), then the prediction (4.5-2) into ``x`` over the
-    n - 1 remaining buffered drives, each with Ad, G at the stroke of the propagated state."""
+    n - 1 remaining buffered drives, each with Ad, G at the stroke of the propagated state.
+
+    ``band`` > 0 (x3 units, F_s / M): ``z_eso`` is a stuck axis at rest, and the prediction keeps it
+    stuck (Karnopp, 4.5-5) while the acceleration the drives build up stays within +-band; from the
+    step it leaves the band the axis moves with the excess. ``band`` = 0: the plain prediction."""
     d0 = _buffered_drive(pv, fresh, drives, us, ws, head, n, 0, z_eso[0], p1, p2)
     _predict(ad[k_eso], g[k_eso], z_eso, 1.0 * d0 + 0.0, zp_eso)   # ModelESO.predict(1, d0, 0)
     for i in range(4):
         x[i] = zp_eso[i]
+    stuck = band > 0.0
+    y_rest = z_eso[0]
+    if stuck:
+        stuck = _stick(x, y_rest, band)
     for j in range(1, n):
         k = grid_index(x[0], grid0, grid_step, grid_n)
         _predict(ad[k], g[k], x, _buffered_drive(pv, fresh, drives, us, ws, head, n, j, x[0], p1, p2), tmp)
         for i in range(4):
             x[i] = tmp[i]
+        if stuck:
+            stuck = _stick(x, y_rest, band)
+
+
+@njit(cache=True)
+def _stick(x, y_rest, band):
+    """One step of the stuck prediction (4.5-5): x3 is the acceleration the net force would give;
+    inside +-band friction holds the axis at y_rest, at rest; beyond it the axis breaks loose with
+    the excess. Returns whether it is still stuck."""
+    a = x[2]
+    if abs(a) <= band:
+        x[0] = y_rest
+        x[1] = 0.0
+        return True
+    x[2] = a - band if a > 0.0 else a + band
+    return False
 
 
 class DriveHistory:
@@ -156,6 +188,9 @@ class DelayCompensatedESO:
         self._fresh = False
         self._z = np.zeros(4)
         self._tmp = np.zeros(4)
+        self.stiction_band = 0.0
+        """F_s / M, x3 units: a stuck axis stays stuck in the prediction while the acceleration its
+        drives build up stays within +-band (4.5-5); 0: the plain prediction (:meth:`assign_rest`)."""
 
     @property
     def z(self) -> np.ndarray:
@@ -205,13 +240,13 @@ class DelayCompensatedESO:
         self.eso.skip_correction()
         return self._advance(p1, p2)
 
-    def _advance(self, p1: float = 0.0, p2: float = 0.0) -> np.ndarray:
+    def _advance(self, p1: float = 0.0, p2: float = 0.0, band: float = 0.0) -> np.ndarray:
         # time update of the past ESO with the drive that acted over [t_(k-d), t_(k-d+1)], then the
         # prediction over the other buffered drives (advance_delayed)
         eso = self.eso
         advance_delayed(self._pv, eso._ad, eso._g, float(eso.grid[0]), eso.grid_step, eso.grid.size, eso._k,
                         eso.z, eso._zp, self._fresh, self.drives._v, self._u._v, self._w._v,
-                        self.drives._head, self.n, float(p1), float(p2), self._z, self._tmp)
+                        self.drives._head, self.n, float(p1), float(p2), self._z, self._tmp, float(band))
         return self._z
 
     def push_command(self, u_eff: float, w_other: float) -> None:
@@ -242,7 +277,7 @@ class DelayCompensatedESO:
         rest = np.array(z_rest, dtype=float)
         self.eso.z[:] = rest
         self.eso._k = self.eso._index(float(rest[0]))
-        self._advance(p1, p2)
+        self._advance(p1, p2, self.stiction_band)
 
     @property
     def prior(self) -> np.ndarray:

@@ -301,6 +301,8 @@ class EsoMpcController:
         # the hold re-centres on slips with the friction model's breakaway force (0 when off)
         stiction = float(model.pv[K.ModelSlot.F_S]) if friction.mode != "off" else 0.0
         self.supervisor = StandstillSupervisor(standstill, model, stiction, ts)
+        if self._n_delay > 0:
+            eso.stiction_band = self.delay.stuck_band * stiction / self.supervisor.mass   # F_s / M, x3 units
         self.max_dropouts = int(max_dropouts)
         self.du_max = mpc.params.du_max
         self.u_max = model.u_max
@@ -391,7 +393,10 @@ class EsoMpcController:
         self.friction.sequence(r, r_prev, self.ts, n, self._w)
         self.r_prev = float(r[0])
         y_est = float(z[0])
-        holding = sup.update(r, n, y, float(z[1]), still)
+        # the entry test's velocity belongs to the same instant as the stuck test's samples, t_(k-d)
+        # (SPEC 4.5): the prediction to t_(k+c) moves a stuck axis the valve keeps pushing
+        v_sample = float(self.eso.delayed[1]) if self._n_delay else float(z[1])
+        holding = sup.update(r, n, y, v_sample, still)
         if holding and not self._was_holding:
             self.mpc.reset()                      # a stale plan must not be shifted in later
         self._was_holding = holding

@@ -18,6 +18,11 @@
 # every result is unchanged, bit for bit). Set it to the bus delay on a real arm, e.g.
 # slew.delay.measurement_periods:=5; command_periods: 1 where the transport holds a command a
 # period before the valve sees it (not offline). compensate: false = the delay-unaware controller.
+# stuck_band (SPEC 4.5-5): a stuck axis stays stuck in the prediction over the delay while its drives
+# build up less than this share of F_s. Chosen on the delay table (README "Sensor and transport delay"):
+# slew 0.5 (0.25 left bolt_pattern's slew stuck short of a hole with 5 ms, 1.0 settled less tightly);
+# pitch 0.25, because its loads move inside the friction band (paper_pitch's 500 N sine against
+# F_s = 450 N): 0.5 made paper_pitch with 20 ms stick-slip in its holds (3.7e-4 m p-p).
 # ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
 /**:
   ros__parameters:
@@ -30,11 +35,11 @@
       friction: {mode: reference, eps: 2.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
-      delay: {measurement_periods: 0, command_periods: 0, compensate: true}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.5}
     pitch:
       mpc: {Np: 12, Nc: 5, Q: 6.3e+12, R: 5.0e+4, S: 1000.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
       friction: {mode: reference, eps: 1.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
-      delay: {measurement_periods: 0, command_periods: 0, compensate: true}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.25}
