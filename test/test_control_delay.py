@@ -13,7 +13,13 @@ import math
 import numpy as np
 import pytest
 from drillarm_control.configs import flatten_axis, load_config, make_controller, parse_config
-from drillarm_control.delay import MAX_DELAY_PERIODS, DelayCompensatedESO, DelayParams, DriveHistory
+from drillarm_control.delay import (
+    MAX_DELAY_PERIODS,
+    DelayCompensatedESO,
+    DelayParams,
+    DriveHistory,
+    observer_bandwidth,
+)
 from drillarm_control.eso import ModelESO
 from drillarm_control.model import build_model
 from drillarm_sim.simulate import simulate
@@ -255,6 +261,24 @@ def test_stuck_band_is_a_fraction_of_the_breakaway_force_per_axis():
         assert c.eso.stiction_band == pytest.approx(0.5 * sup.stiction / sup.mass, rel=1e-15)
         off = make_controller(axis, _with_delay("pltv_mpc", measurement_periods=5, stuck_band=0.0))
         assert off.eso.stiction_band == 0.0
+
+
+def test_observer_bandwidth_is_capped_by_the_delay_window():
+    """4.5-6: w0 (d + c) Ts <= w0_delay_product. The shipped w0 = 100 rad/s is untouched up to 10
+    periods (so every result up to 10 ms stays what it was, bit for bit) and halved at 20; 0 or no
+    delay leaves w0 alone; the controller's ESO gets the capped value."""
+    assert observer_bandwidth(100.0, DelayParams(10).validate(), TS) == 100.0
+    assert observer_bandwidth(100.0, DelayParams(20).validate(), TS) == pytest.approx(50.0, rel=1e-12)
+    assert observer_bandwidth(100.0, DelayParams(15, 5).validate(), TS) == pytest.approx(50.0, rel=1e-12)
+    assert observer_bandwidth(100.0, DelayParams(20, w0_delay_product=0.0).validate(), TS) == 100.0
+    assert observer_bandwidth(100.0, DelayParams(20, compensate=False).validate(), TS) == 100.0
+    assert observer_bandwidth(100.0, DelayParams(0).validate(), TS) == 100.0
+    with pytest.raises(ValueError, match="w0_delay_product"):
+        DelayParams(5, w0_delay_product=-1.0).validate()
+    for d, w0 in ((0, 100.0), (10, 100.0), (20, 50.0)):
+        c = make_controller("slew", _with_delay("pltv_mpc", measurement_periods=d))
+        base = c.eso.eso if d else c.eso
+        assert base.w0 == pytest.approx(w0, rel=1e-12), d
 
 
 def test_hold_entry_uses_the_velocity_of_the_sample_instant():

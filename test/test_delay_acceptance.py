@@ -106,10 +106,7 @@ def test_paper_accuracy_with_10_ms(runs, scenario, axis):
     assert fig["MEAE"] <= GOAL[axis], fig
 
 
-@pytest.mark.parametrize("scenario, axis", [
-    pytest.param("paper_slew", "slew", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: 20 ms leaves a 1.5 mrad hold limit cycle, MEAE 5.9e-4 rad")),
-    ("paper_pitch", "pitch")])
+@pytest.mark.parametrize("scenario, axis", [("paper_slew", "slew"), ("paper_pitch", "pitch")])
 def test_no_limit_cycle_with_20_ms(runs, scenario, axis):
     _no_limit_cycle(runs[(scenario, 20, 20)][axis], axis, f"{scenario} 20 ms")
 
@@ -138,9 +135,9 @@ def test_bolt_pattern_settles_at_every_hole_with_5_ms(runs, axis):
 
 @pytest.mark.parametrize("axis", [
     pytest.param("slew", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 1.4e-4 rad > 7.0e-5 (MEAE 1.4e-4)")),
+        strict=True, reason="not met yet: worst end-of-dwell |e| 1.4e-4 rad > 7.0e-5 (MEAE 1.7e-4)")),
     pytest.param("pitch", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 3.2e-5 m > 1.5e-5 (MEAE 2.0e-5)"))])
+        strict=True, reason="not met yet: worst end-of-dwell |e| 3.0e-5 m > 1.5e-5 (MEAE 2.0e-5)"))])
 def test_bolt_pattern_stays_settled_with_20_ms(runs, axis):
     """No limit cycle at 20 ms on the field case: every dwell ends settled."""
     fig = runs[("bolt_pattern", 20, 20)][axis]

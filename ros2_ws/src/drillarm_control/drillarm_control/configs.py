@@ -50,7 +50,7 @@ from .adrc import ADRCController, ADRCParams
 from .base import check_axis
 from .deadzone import MODES as DZ_MODES
 from .deadzone import DeadZoneCompensator
-from .delay import DelayParams
+from .delay import DelayParams, observer_bandwidth
 from .eso import ModelESO
 from .eso_mpc import EsoMpcController
 from .friction_ff import MODES as FRICTION_MODES
@@ -453,7 +453,8 @@ def make_controller(axis: str, config: str | Path | ControllerConfig, plant_para
     if cfg.kind == "eso_mpc":
         mp = replace(ac.get("mpc"), u_max=u_lim, y_min=model.y_min, y_max=model.y_max).validate(f"{axis}.mpc")
         ep = ac.get("eso")
-        eso = ModelESO(model, ep.w0, period_s, grid_step=ep.grid_step)
+        w0 = observer_bandwidth(ep.w0, ac.get("delay"), period_s)     # capped over a delay (SPEC 4.5-6)
+        eso = ModelESO(model, w0, period_s, grid_step=ep.grid_step)
         ff = FrictionFeedforward(model, fr.mode, fr.clip_fraction)
         mpc = LTVMPC(model, mp, period_s, friction_at_state=ff.at_state)
         return EsoMpcController(model, eso, mpc, ff, dz, ac.get("standstill"), period_s,

@@ -69,6 +69,11 @@ class DelayParams:
                                 "force F_s (the share of the friction band assumed left); 0: the "
                                 "prediction knows no stiction", unit="1", range=(0.0, 1.0), read_only=False)
 
+    w0_delay_product: float = setting(1.0, "Cap on the ESO bandwidth over a delay: w0 (d + c) Ts <= this "
+                                      "(the filtered Smith predictor's rule, no faster than the dead time; "
+                                      "SPEC 4.5-6); 0: no cap", unit="1", range=(0.0, 100.0),
+                                      read_only=False)
+
     def validate(self, prefix: str = "delay") -> DelayParams:
         """Each field against its schema, then d + c <= MAX_DELAY_PERIODS."""
         try:
@@ -85,6 +90,15 @@ class DelayParams:
     def periods(self) -> int:
         """Periods the controller predicts over: n = d + c when compensating, else 0."""
         return self.measurement_periods + self.command_periods if self.compensate else 0
+
+
+def observer_bandwidth(w0: float, delay: DelayParams, ts: float) -> float:
+    """ESO bandwidth over a prediction window of n = d + c periods, rad/s (SPEC 4.5-6):
+    min(w0, k / (n Ts)) with k = ``delay.w0_delay_product``; w0 itself with n = 0 or k = 0."""
+    n, k = delay.periods, delay.w0_delay_product
+    if n == 0 or k == 0.0:
+        return float(w0)
+    return min(float(w0), k / (n * ts))
 
 
 @njit(cache=True)

@@ -23,6 +23,8 @@
 # slew 0.5 (0.25 left bolt_pattern's slew stuck short of a hole with 5 ms, 1.0 settled less tightly);
 # pitch 0.25, because its loads move inside the friction band (paper_pitch's 500 N sine against
 # F_s = 450 N): 0.5 made paper_pitch with 20 ms stick-slip in its holds (3.7e-4 m p-p).
+# w0_delay_product (SPEC 4.5-6): the ESO bandwidth is capped at w0 (d + c) Ts <= 1 over a delay (50 rad/s
+# at 20 ms; none up to 10 ms): without it paper_slew limit-cycled at 20 ms (1.5 mrad p-p).
 # ROS 2 parameter-file layout: the node sees flat names such as slew.mpc.Np.
 /**:
   ros__parameters:
@@ -35,11 +37,11 @@
       friction: {mode: reference, eps: 2.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
-      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.5}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.5, w0_delay_product: 1.0}
     pitch:
       mpc: {Np: 12, Nc: 5, Q: 6.3e+12, R: 5.0e+4, S: 1000.0, rho: 1.0e+15, du_max: 0.005}
       eso: {w0: 100.0}
       friction: {mode: reference, eps: 1.0e-2, clip_fraction: 0.25}
       deadzone: {mode: hard, width: 1.0e-4}
       standstill: {enabled: true, window: 2.5e-5, exit_window: 6.0e-5}
-      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.25}
+      delay: {measurement_periods: 0, command_periods: 0, compensate: true, stuck_band: 0.25, w0_delay_product: 1.0}
