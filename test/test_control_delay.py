@@ -281,6 +281,33 @@ def test_observer_bandwidth_is_capped_by_the_delay_window():
         assert base.w0 == pytest.approx(w0, rel=1e-12), d
 
 
+def test_with_a_delay_the_hold_nudges_only_offsets_a_slip_can_reduce():
+    """4.5-7: a slip runs n Ts unseen and covers up to s = (F_s - F_c) / (2 M) (n Ts)^2 (Stribeck excess
+    over the supervisor's M), so the nudge threshold is max(nudge_tol, s / 2); nothing changes without
+    a delay, and nudge_tol = 0 (no nudging) stays 0."""
+    from dataclasses import replace
+
+    from drillarm_control import kernels as K
+    from drillarm_control.standstill import SupervisorSetting
+    for axis in ("slew", "pitch"):
+        plain = make_controller(axis, _with_delay("pltv_mpc", measurement_periods=0))
+        tol = plain.sp.nudge_tol
+        assert plain.supervisor.settings[SupervisorSetting.NUDGE_TOL] == tol > 0
+        for d in (2, 5, 10):
+            c = make_controller(axis, _with_delay("pltv_mpc", measurement_periods=d))
+            pv, sup = c.model.pv, c.supervisor
+            s = (pv[K.ModelSlot.F_S] - pv[K.ModelSlot.F_C]) / (2.0 * sup.mass) * (d * TS) ** 2
+            assert sup.settings[SupervisorSetting.NUDGE_TOL] == pytest.approx(max(tol, s / 2), rel=1e-12)
+        cfg = _with_delay("pltv_mpc", measurement_periods=5)
+        ac = cfg.axes[axis]
+        st = replace(ac.get("standstill"), nudge_tol=0.0).validate()
+        cfg = replace(cfg, axes={**cfg.axes, axis: replace(ac, sections={**ac.sections, "standstill": st})})
+        assert make_controller(axis, cfg).supervisor.settings[SupervisorSetting.NUDGE_TOL] == 0.0
+    # the pitch at 5 ms: beyond its hold window, so it does not nudge at all
+    c = make_controller("pitch", _with_delay("pltv_mpc", measurement_periods=5))
+    assert c.supervisor.settings[SupervisorSetting.NUDGE_TOL] > c.sp.window
+
+
 def test_hold_entry_uses_the_velocity_of_the_sample_instant():
     """With a delay the stuck test sees samples up to t_(k-d), so the hold-entry velocity test takes
     the velocity estimated for t_(k-d), not the prediction to t_k (which knows no stiction beyond the

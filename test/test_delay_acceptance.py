@@ -122,8 +122,9 @@ def test_wrong_delay_parameter_stays_stable(runs, scenario, axis, d_model):
 @pytest.mark.parametrize("axis", [
     "slew",
     pytest.param("pitch", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 2.3e-5 m > 1.5e-5 (1 of 3 holes), MEAE 4.7x "
-                            "no-delay: a nudge's slip (~20-30 um) is seen 5 ms late, too late to arrest"))])
+        strict=True, reason="not met yet: worst end-of-dwell |e| 1.9e-5 m > 1.5e-5 (2 of 3 holes), MEAE 4.6x "
+                            "no-delay: a slip completes its ~43 um jump in 3.8 ms, before the 5 ms delay "
+                            "shows it"))])
 def test_bolt_pattern_settles_at_every_hole_with_5_ms(runs, axis):
     ref, fig = runs[("bolt_pattern", 0, 0)][axis], runs[("bolt_pattern", 5, 5)][axis]
     tol = _settle_tolerance(axis)
@@ -136,8 +137,7 @@ def test_bolt_pattern_settles_at_every_hole_with_5_ms(runs, axis):
 @pytest.mark.parametrize("axis", [
     pytest.param("slew", marks=pytest.mark.xfail(
         strict=True, reason="not met yet: worst end-of-dwell |e| 1.4e-4 rad > 7.0e-5 (MEAE 1.7e-4)")),
-    pytest.param("pitch", marks=pytest.mark.xfail(
-        strict=True, reason="not met yet: worst end-of-dwell |e| 3.0e-5 m > 1.5e-5 (MEAE 2.0e-5)"))])
+    "pitch"])
 def test_bolt_pattern_stays_settled_with_20_ms(runs, axis):
     """No limit cycle at 20 ms on the field case: every dwell ends settled."""
     fig = runs[("bolt_pattern", 20, 20)][axis]

@@ -303,6 +303,15 @@ class EsoMpcController:
         self.supervisor = StandstillSupervisor(standstill, model, stiction, ts)
         if self._n_delay > 0:
             eso.stiction_band = self.delay.stuck_band * stiction / self.supervisor.mass   # F_s / M, x3 units
+            # a nudge's slip runs unseen for n periods: its step is at least s = (F_s - F_c)/(2 M) (n Ts)^2
+            # (the Stribeck excess accelerating the axis), and a nudge helps only offsets above s / 2
+            # (SPEC 4.5-7)
+            pv = model.pv
+            excess = max(stiction - float(pv[K.ModelSlot.F_C]), 0.0) if stiction > 0 else 0.0
+            step = 0.5 * excess / self.supervisor.mass * (self._n_delay * self.ts) ** 2
+            st = self.supervisor.settings
+            if st[SupervisorSetting.NUDGE_TOL] > 0.0:                 # 0: no nudging at all
+                st[SupervisorSetting.NUDGE_TOL] = max(st[SupervisorSetting.NUDGE_TOL], 0.5 * step)
         self.max_dropouts = int(max_dropouts)
         self.du_max = mpc.params.du_max
         self.u_max = model.u_max
