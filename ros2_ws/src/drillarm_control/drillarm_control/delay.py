@@ -68,7 +68,6 @@ class DelayParams:
                                 "build up stays within this fraction of the friction model's breakaway "
                                 "force F_s (the share of the friction band assumed left); 0: the "
                                 "prediction knows no stiction", unit="1", range=(0.0, 1.0), read_only=False)
-
     w0_delay_product: float = setting(1.0, "Cap on the ESO bandwidth over a delay: w0 (d + c) Ts <= this "
                                       "(the filtered Smith predictor's rule, no faster than the dead time; "
                                       "SPEC 4.5-6); 0: no cap", unit="1", range=(0.0, 100.0),

@@ -303,9 +303,9 @@ class EsoMpcController:
         self.supervisor = StandstillSupervisor(standstill, model, stiction, ts)
         if self._n_delay > 0:
             eso.stiction_band = self.delay.stuck_band * stiction / self.supervisor.mass   # F_s / M, x3 units
-            # a nudge's slip runs unseen for n periods: its step is at least s = (F_s - F_c)/(2 M) (n Ts)^2
-            # (the Stribeck excess accelerating the axis), and a nudge helps only offsets above s / 2
-            # (SPEC 4.5-7)
+            # a nudge's slip runs unseen for n periods and covers up to s = (F_s - F_c)/(2 M) (n Ts)^2 (the
+            # Stribeck excess accelerating the axis; the hydraulic stiffness may end it sooner, so this
+            # nudges less than it could there); a step s helps only offsets above s / 2 (SPEC 4.5-7)
             pv = model.pv
             excess = max(stiction - float(pv[K.ModelSlot.F_C]), 0.0) if stiction > 0 else 0.0
             step = 0.5 * excess / self.supervisor.mass * (self._n_delay * self.ts) ** 2
