@@ -300,18 +300,9 @@ class EsoMpcController:
         self.sp = standstill
         # the hold re-centres on slips with the friction model's breakaway force (0 when off)
         stiction = float(model.pv[K.ModelSlot.F_S]) if friction.mode != "off" else 0.0
-        self.supervisor = StandstillSupervisor(standstill, model, stiction, ts)
+        self.supervisor = StandstillSupervisor(standstill, model, stiction, ts, blind_periods=self._n_delay)
         if self._n_delay > 0:
             eso.stiction_band = self.delay.stuck_band * stiction / self.supervisor.mass   # F_s / M, x3 units
-            # a nudge's slip runs unseen for n periods and covers up to s = (F_s - F_c)/(2 M) (n Ts)^2 (the
-            # Stribeck excess accelerating the axis; the hydraulic stiffness may end it sooner, so this
-            # nudges less than it could there); a step s helps only offsets above s / 2 (SPEC 4.5-7)
-            pv = model.pv
-            excess = max(stiction - float(pv[K.ModelSlot.F_C]), 0.0) if stiction > 0 else 0.0
-            step = 0.5 * excess / self.supervisor.mass * (self._n_delay * self.ts) ** 2
-            st = self.supervisor.settings
-            if st[SupervisorSetting.NUDGE_TOL] > 0.0:                 # 0: no nudging at all
-                st[SupervisorSetting.NUDGE_TOL] = max(st[SupervisorSetting.NUDGE_TOL], 0.5 * step)
         self.max_dropouts = int(max_dropouts)
         self.du_max = mpc.params.du_max
         self.u_max = model.u_max

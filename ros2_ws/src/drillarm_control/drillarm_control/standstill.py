@@ -508,9 +508,11 @@ class StandstillSupervisor:
     nudges = _state_field(SupervisorSlot.NUDGES, int, "Nudges in this hold.")
     nudging = _state_field(SupervisorSlot.NUDGING, bool, "A nudge ramps the force target.")
 
-    def __init__(self, params: StandstillParams, model: AxisModel, stiction: float, ts: float):
+    def __init__(self, params: StandstillParams, model: AxisModel, stiction: float, ts: float,
+                 blind_periods: int = 0):
         """``stiction``: breakaway force F_s of the friction model (0 with friction off), in the
-        units of F_h (N for pitch, N m on the motor shaft for slew)."""
+        units of F_h (N for pitch, N m on the motor shaft for slew). ``blind_periods``: the n = d + c
+        periods a slip runs before the supervisor sees it (SPEC 4.5-7; 0 without a delay model)."""
         self.p = p = params.validate()
         self.model = model
         self.ts = float(ts)
@@ -522,7 +524,9 @@ class StandstillSupervisor:
         self.settings = SupervisorSetting.pack(
             ENABLED=float(p.enabled), WINDOW=p.window, EXIT_WINDOW=p.exit_window, VELOCITY=p.velocity,
             SETTLE=p.settle_periods, STUCK_TOL=p.stuck_tol, NOISE_K=p.noise_k, SLIP_TOL=p.slip_tol,
-            SLIP_LEAD=p.slip_lead, NUDGE_TOL=p.nudge_tol, NUDGE_RATE=p.nudge_rate, NUDGE_MAX=p.nudge_max,
+            SLIP_LEAD=p.slip_lead,
+            NUDGE_TOL=self._nudge_tol(int(blind_periods), float(pv[K.ModelSlot.F_C])),
+            NUDGE_RATE=p.nudge_rate, NUDGE_MAX=p.nudge_max,
             NUDGE_WAIT=int(round(p.nudge_wait / self.ts)), NUDGE_STOP=p.nudge_stop, STICTION=self.stiction,
             TS=self.ts, A_FILTER=min(self.ts / p.force_filter, 1.0), SLIDE_MAX=int(round(0.05 / self.ts)),
             MASS=self.mass, FORCE_TAU=p.force_tau, PITCH=float(pitch),
@@ -532,6 +536,17 @@ class StandstillSupervisor:
         self.hist = np.zeros(p.stuck_periods + 1)
         self.noise = NoiseEstimator()
         self.reset(0.0, 0.0)
+
+    def _nudge_tol(self, n: int, coulomb: float) -> float:
+        """nudge_tol, raised with a delay (SPEC 4.5-7): a nudge's slip runs unseen for n periods and
+        covers up to s = (F_s - F_c)/(2 M) (n Ts)^2 (the Stribeck excess accelerating the axis; the
+        hydraulic stiffness may end it sooner, so this nudges less than it could there), and a step s
+        helps only offsets above s / 2. 0 stays 0 (no nudging)."""
+        tol = self.p.nudge_tol
+        if n == 0 or tol == 0.0:
+            return tol
+        step = 0.5 * max(self.stiction - coulomb, 0.0) / self.mass * (n * self.ts) ** 2
+        return max(tol, 0.5 * step)
 
     def hydraulic_force(self, p1: float, p2: float) -> float:
         """F_h from the chamber pressures: A_1 p_1 - A_2 p_2 (N) or D_m (p_1 - p_2) (N m, motor)."""
