@@ -14,13 +14,17 @@ scored by ``analysis.score_run``. Variants (SPEC 9.1):
 | arrival | processes | arrival | none |
 | arrival_rt | processes | arrival | the defaults: SCHED_FIFO 50 (plant, controller) / 20 (recorder), |
 | | | | mlockall, GC frozen |
-| composed_rt | composed_control (plant + controller in one process) | arrival | the defaults |
+| composed_rt | composed_control (plant + controller in one process, the in-process link) | arrival | |
+| | | | the defaults |
+| composed_rt_busy | the same | arrival | the defaults and ``realtime.busy_wait_s`` = BUSY_WAIT_S |
+| composed_rt_dds | the same with ``--no-local-link`` (the loop over DDS) | arrival | the defaults |
 
-Per run and axis: MEAE, command latency (recorder receipt of the command minus the stamp of the
-sample it answers: median / p99), controller deadline misses (samples not answered within one
-period of their arrival, skipped ones included) of the samples, plant overruns. Medians of
-several runs, and variants compared within one sitting, are what to read; run it quiet and with
-``stress-ng --cpu 1``. Not part of the test suite.
+Per run and axis: MEAE, command latency (the plant's receipt of the command minus the due time
+of the sample it answers, from the plant's /diagnostics; and the recorder's receipt minus the
+stamp, which adds the hop to the recorder: median / p99), controller deadline misses (samples
+not answered within one period of their arrival, skipped ones included) of the samples, plant
+overruns. Medians of several runs, and variants compared within one sitting, are what to read;
+run it quiet and with ``stress-ng --cpu 1``. Not part of the test suite.
 """
 from __future__ import annotations
 
@@ -34,6 +38,8 @@ from pathlib import Path
 from drillarm_bringup.analysis import load_run, score_run
 from drillarm_bringup.launcher import RunSpec, run_graph
 
+BUSY_WAIT_S = 0.0006
+"""composed_rt_busy: realtime.busy_wait_s of the plant (and the recorder, where it does nothing)."""
 NO_RT = {"realtime.priority": 0, "realtime.lock_memory": False, "realtime.freeze_gc": False}
 VARIANTS = {
     "before": {"layout": "processes", "controller": {"realtime_trigger": "timer", **NO_RT},
@@ -42,6 +48,10 @@ VARIANTS = {
                 "nodes": NO_RT},
     "arrival_rt": {"layout": "processes", "controller": {"realtime_trigger": "arrival"}, "nodes": {}},
     "composed_rt": {"layout": "composed_control", "controller": {"realtime_trigger": "arrival"}, "nodes": {}},
+    "composed_rt_busy": {"layout": "composed_control", "controller": {"realtime_trigger": "arrival"},
+                         "nodes": {"realtime.busy_wait_s": BUSY_WAIT_S}},
+    "composed_rt_dds": {"layout": "composed_control", "controller": {"realtime_trigger": "arrival"},
+                        "nodes": {}, "compose_args": ["--no-local-link"]},
 }
 
 
@@ -50,7 +60,7 @@ def run_one(scenario: str, variant: str, controller: str, seconds: float, out: P
     spec = RunSpec(scenario=scenario, controller=controller, mode="realtime", out_dir=out / variant,
                    progress=False, layout=v["layout"], controller_params=dict(v["controller"]),
                    plant_params={**v["nodes"], **({"duration_s": seconds} if seconds else {})},
-                   recorder_params=dict(v["nodes"]))
+                   recorder_params=dict(v["nodes"]), compose_args=list(v.get("compose_args", [])))
     bag = run_graph(spec)
     run = load_run(bag)
     s = score_run(run)
@@ -63,6 +73,8 @@ def run_one(scenario: str, variant: str, controller: str, seconds: float, out: P
         row["axes"][a] = {"MEAE": m["MEAE"],
                           "latency_median_ms": lat.get("command_latency_median_s", nan) * 1e3,
                           "latency_p99_ms": lat.get("command_latency_p99_s", nan) * 1e3,
+                          "plant_latency_median_ms": (tim.get("command_latency_p50_s") or nan) * 1e3,
+                          "plant_latency_p99_ms": (tim.get("command_latency_p99_s") or nan) * 1e3,
                           "deadline_misses": tim.get("deadline_misses"), "steps": tim.get("steps")}
     return row
 
@@ -83,15 +95,16 @@ def main(argv: list[str] | None = None) -> int:
         for v in a.variant:
             rows.append(run_one(scn, v, a.controller, a.seconds, out))
             print(json.dumps(rows[-1]), flush=True)
-    print("| scenario | variant | axis | MEAE | command latency median / p99 (ms) | deadline misses "
-          "| plant overruns |")
-    print("|---|---|---|---|---|---|---|")
+    print("| scenario | variant | axis | MEAE | command latency at the plant median / p99 (ms) "
+          "| at the recorder median / p99 (ms) | deadline misses | plant overruns |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         for ax, m in r["axes"].items():
             dm = m["deadline_misses"]
             ok = dm is not None and m["steps"]
             frac = f"{dm:.0f} of {m['steps']:.0f} ({100 * dm / m['steps']:.2f} %)" if ok else "-"
             print(f"| {r['scenario']} | {r['variant']} | {ax} | {m['MEAE']:.3g} | "
+                  f"{m['plant_latency_median_ms']:.3f} / {m['plant_latency_p99_ms']:.3f} | "
                   f"{m['latency_median_ms']:.3f} / {m['latency_p99_ms']:.3f} | {frac} "
                   f"| {r['plant_overruns']} |")
     if a.json:

@@ -7,11 +7,14 @@ controller composed, recorder separate). Asserted:
 
 - each layout's bag gives the offline simulator's valve currents, true and measured
   positions and references bit for bit, and the same SPEC 6 metrics (the analysis' scores);
+  the composed layouts hand samples and commands over in-process (SPEC 8.3), and the composed
+  layout is run once more with ``--no-local-link`` (the loop over DDS in the process);
 - the bags of all layouts hold the same messages (serialized bytes) in the same order per
   topic; only log_time may differ. /diagnostics is left out: it carries wall-clock figures
   (wall time, waiting time, solve times) and the recorder's 1 Hz wall-clock status;
 - a node that raises in composed mode (fault injection ``compose --fault-raise``: the
-  controller's callback raises at a simulated time) stops the run with a non-zero exit that
+  controller's handler of the samples it is handed in-process raises at a simulated time,
+  inside the plant's callback) stops the run with a non-zero exit that
   names the node, and the bag is finalised and readable (rosbags), with every command up to
   the fault and the plant's free run after it.
 """
@@ -43,6 +46,11 @@ def _spec(out, layout: str, **kw) -> RunSpec:
                    layout=layout, plant_params={"duration_s": DURATION_S, "lockstep_timeout_s": 30.0}, **kw)
 
 
+NO_LINK = "composed --no-local-link"
+"""The composed layout with the loop over DDS (compose ``--no-local-link``): both paths of SPEC 8.3."""
+RUNS = [*LAYOUTS, NO_LINK]
+
+
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
     out = tmp_path_factory.mktemp("layouts")
@@ -52,6 +60,7 @@ def bags(tmp_path_factory):
         mp.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         for layout in LAYOUTS:
             got[layout] = run_graph(_spec(out / layout, layout))
+        got[NO_LINK] = run_graph(_spec(out / "no_link", "composed", compose_args=["--no-local-link"]))
     return got
 
 
@@ -76,7 +85,7 @@ def test_default_layouts():
         _ = RunSpec(scenario=SCENARIO, layout="threads").process_layout
 
 
-@pytest.mark.parametrize("layout", list(LAYOUTS))
+@pytest.mark.parametrize("layout", RUNS)
 def test_lockstep_bag_equals_the_offline_simulator(bags, offline, layout):
     run = load_run(bags[layout])
     n = int(round(DURATION_S * 1e9 / PERIOD_NS))

@@ -104,3 +104,20 @@ def test_killed_realtime_node_leaves_the_graph_within_its_lease(start_node, ros_
         gone = g.spin_until(lambda: g.node.count_subscribers(topic) == 0, timeout_s=bound)
         after = time.monotonic() - t_kill
     assert gone, f"the killed controller's reader still in the graph {after:.1f} s after the kill"
+
+
+@pytest.mark.parametrize(("value", "ok"), [(0.0, True), (0.0006, True), (0.01, True), (-1e-6, False),
+                                            (0.0101, False), (float("nan"), False)])
+def test_busy_wait_is_checked_against_its_range(value, ok):
+    s = realtime.RealtimeSettings(busy_wait_s=value)
+    if ok:
+        assert s.validate() is s
+    else:
+        with pytest.raises(ValueError, match="busy_wait_s"):
+            s.validate()
+
+
+def test_busy_wait_is_reported_when_applied():
+    rep = realtime.apply(realtime.RealtimeSettings(priority=0, lock_memory=False, freeze_gc=False,
+                                                   busy_wait_s=0.0005))
+    assert rep.applied == ["busy wait 0.5 ms before deadlines"] and not rep.warnings

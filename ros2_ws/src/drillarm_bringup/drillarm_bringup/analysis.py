@@ -64,6 +64,7 @@ from drillarm_msgs_py.diagnostics import (
     RECORDER_STATUS,
     ControllerStatus,
     controller_status,
+    plant_axis_status,
 )
 
 from . import bag as baglib
@@ -410,8 +411,10 @@ def score_run(run: RunData) -> dict[str, Any]:
 def timing_summary(run: RunData) -> dict[str, Any]:
     """The real-time figures of a run from the nodes' final diagnostics: per axis the controller's
     deadline misses (samples not answered within a period), skipped samples and answered
-    steps; the plant's publication lateness (p50/p99/max, s), tick interval p99, late and
-    skipped samples, overruns; the recorder's loss gaps. Empty for a bag without them."""
+    steps, and the plant's command latency (p50/p99/max, s: receipt at the plant minus the
+    sample's due time; realtime); the plant's publication lateness (p50/p99/max, s), tick
+    interval p99, wake lateness (p50/p99), late and skipped samples, overruns; the recorder's
+    loss gaps. Empty for a bag without them."""
     d = run.diagnostics
 
     def last(name: str, key: str) -> float | None:
@@ -423,10 +426,15 @@ def timing_summary(run: RunData) -> dict[str, Any]:
         c = controller_status(a)
         if c in d:
             out[a] = {k: last(c, k) for k in ("deadline_misses", "skipped_samples", "steps")}
+        pa = plant_axis_status(a)
+        if pa in d and "command_latency_p99_s" in d[pa]:  # stamp -> receipt at the plant (SPEC 9.1)
+            out.setdefault(a, {}).update({k: last(pa, k) for k in (
+                "command_latency_p50_s", "command_latency_p99_s", "command_latency_max_s")})
     if PLANT_STATUS in d:
         out["plant"] = {k: last(PLANT_STATUS, k) for k in (
             "publish_lateness_p50_s", "publish_lateness_p99_s", "publish_lateness_max_s",
-            "tick_interval_p99_s", "late_samples", "skipped_samples", "overruns", "periods")}
+            "tick_interval_p99_s", "wake_lateness_p50_s", "wake_lateness_p99_s", "late_samples",
+            "skipped_samples", "overruns", "periods")}
     if RECORDER_STATUS in d:
         out["recorder_loss_gaps"] = last(RECORDER_STATUS, "loss_gaps")
     return out

@@ -20,9 +20,15 @@ non-zero one of the nodes. A node whose callback raises is named in the log (``n
 failed: ...``); the others keep running for ``--grace`` s (not after the plant failed: it is
 the clock), the bag is finalised and the exit code is 1.
 
+With both a plant_node and a controller_node in the process, the loop's samples and commands go
+between them through the in-process link (``drillarm_msgs_py.local_link``, SPEC 8.3: handed to
+the other node's callback directly, and still published over DDS for everyone else);
+``--no-local-link`` keeps them on DDS only (for comparison).
+
 Fault injection (tests only, off by default): ``--fault-raise NODE@T`` adds to node NODE a
-``/clock`` subscription whose callback raises ``RuntimeError`` at the first simulated time
->= T s (lockstep), i.e. an exception out of a callback of that node in the shared executor.
+callback that raises ``RuntimeError`` at the first simulated time >= T s (lockstep): a handler
+of its samples through the in-process link (the controller composed with the plant), else a
+``/clock`` subscription, i.e. an exception out of a callback of that node (``RaiseAt``).
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ from dataclasses import dataclass, replace
 NODE_FLAG = "--node"
 PLANT = "drillarm_plant/plant_node"
 """The node that is the run's clock: after it failed, nothing moves, so no grace period."""
+CONTROLLER = "drillarm_control/controller_node"
 
 
 @dataclass(frozen=True)
@@ -91,21 +98,33 @@ def component_of(kind: str, cli_args: list[str]):
 
 
 class RaiseAt:
-    """FAULT INJECTION (tests only): a ``/clock`` subscription on ``node`` whose callback raises
-    ``RuntimeError`` at the first stamp >= ``t_s`` (simulated time, lockstep)."""
+    """FAULT INJECTION (tests only): a callback of ``node`` that raises ``RuntimeError`` at the first
+    stamp >= ``t_s`` (simulated time, lockstep). It is the node's loop input where the node has one:
+    with the in-process link (SPEC 8.3) a handler of the controller's first sensor topic, ahead of
+    the controller's own, so the failure falls inside the plant's callback that hands the sample
+    over; otherwise a ``/clock`` subscription of the node in the shared executor."""
 
     def __init__(self, node, t_s: float) -> None:
-        from drillarm_msgs_py import qos, topics, types
+        from drillarm_msgs_py import local_link, qos, topics, types
 
         self.node = node  # so node_support.culprit names this node
         self.t_ns = int(round(t_s * 1e9))
-        kind = types.kind_of(topics.CLOCK)
-        self.sub = node.create_subscription(types.MESSAGE_TYPES[kind], topics.CLOCK, self.on_clock,
-                                            qos.for_kind(kind))
-        node.get_logger().warning(f"FAULT INJECTION: this node raises at simulated time {t_s:g} s")
+        link = local_link.get()
+        axes = getattr(node, "axes", None) if getattr(node, "_link", None) is not None else None
+        if link is not None and axes and hasattr(node, "_on_sensor"):
+            self.sub = None
+            link.subscribe(node, node.resolve_topic_name(topics.sensor(axes[0])), self.on_sample)
+            where = "in the sample it is handed in-process"
+        else:
+            kind = types.kind_of(topics.CLOCK)
+            self.sub = node.create_subscription(types.MESSAGE_TYPES[kind], topics.CLOCK, self.on_sample,
+                                                qos.for_kind(kind))
+            where = "in a /clock callback"
+        node.get_logger().warning(f"FAULT INJECTION: this node raises at simulated time {t_s:g} s ({where})")
 
-    def on_clock(self, msg) -> None:
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+    def on_sample(self, msg) -> None:
+        st = msg.clock if hasattr(msg, "clock") else msg.header.stamp
+        ns = st.sec * 1_000_000_000 + st.nanosec
         if ns >= self.t_ns:
             raise RuntimeError(f"FAULT INJECTION: raised at simulated time {ns * 1e-9:.3f} s")
 
@@ -137,10 +156,12 @@ def main(argv: list[str] | None = None) -> int:
 
     argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(prog="compose", description=__doc__.split("\n\n")[0],
-                                usage="compose [--grace S] [--fault-raise NODE@T] --node PKG/EXE "
-                                      "[--ros-args ...] [--node ...]")
+                                usage="compose [--grace S] [--no-local-link] [--fault-raise NODE@T] "
+                                      "--node PKG/EXE [--ros-args ...] [--node ...]")
     p.add_argument("--grace", type=float, default=0.0,
                    help="s the other nodes keep running after a node failed (not after the plant)")
+    p.add_argument("--no-local-link", action="store_true",
+                   help="plant and controller talk over DDS only, not through the in-process link")
     p.add_argument("--fault-raise", type=_fault_arg, metavar="NODE@T",
                    help="FAULT INJECTION (tests): node NODE raises at simulated time T s")
     try:
@@ -150,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(own)
     if not groups:
         p.error(f"no node given ({NODE_FLAG} PKG/EXE ...)")
+    kinds = {g.kind for g in groups}
+    if PLANT in kinds and CONTROLLER in kinds and not args.no_local_link:
+        from drillarm_msgs_py import local_link
+
+        local_link.enable()  # before the nodes are built: they look for it in their constructors
     specs = []
     plant_names = set()
     for g in groups:

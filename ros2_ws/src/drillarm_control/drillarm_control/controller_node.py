@@ -66,7 +66,7 @@ from copy import copy
 
 import numpy as np
 from drillarm_msgs_py import conversions as cv
-from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py import local_link, qos, topics
 from drillarm_msgs_py.diagnostics import (
     CLOCK_MODES,
     PLANT_STATUS,
@@ -447,6 +447,9 @@ class ControllerNode(Node):
             self.get_logger().info("use_sim_time ignored: commands carry the stamps of the samples they "
                                    "answer; the node does not subscribe to /clock")
         self.pub_cmd, self.pub_ref, self.pub_est = {}, {}, {}
+        # composed with the plant (SPEC 8.3): samples and commands also through the in-process link
+        self._link = local_link.get()
+        self._cmd_topic: dict[str, str] = {}
         self.msg_cmd, self.msg_ref, self.msg_est = {}, {}, {}
         wq = qos.writer_qos(qos.LOOP)  # deep writer history: samples lost on the way can still be repaired
         for a in self.axes:
@@ -455,6 +458,9 @@ class ControllerNode(Node):
             self.pub_ref[a] = self.create_publisher(MESSAGE_TYPES["reference"], topics.reference(a), wq)
             self.pub_est[a] = self.create_publisher(MESSAGE_TYPES["estimate"], topics.estimate(a), wq)
             self.msg_cmd[a] = cv.valve_current_msg(a, 0, 0.0)
+            if self._link is not None:
+                self._cmd_topic[a] = self.pub_cmd[a].topic_name
+                self._link.advertise(self, self._cmd_topic[a])
             self.msg_ref[a] = cv.reference_msg(a, 0, 0.0, 0.0)
             self.msg_est[a] = cv.estimate_msg(0, [0.0] * 4)
         self.pub_diag = self.create_publisher(MESSAGE_TYPES["diagnostics"], topics.DIAGNOSTICS,
@@ -470,9 +476,14 @@ class ControllerNode(Node):
         if self._ready_to_subscribe():
             self._make_subscriptions()
 
+    def _matched(self, pub) -> int:
+        """Subscriptions matched by ``pub``: over DDS and, composed with the plant, in-process (SPEC 8.3)."""
+        link = self._link
+        return pub.get_subscription_count() + (link.subscriber_count(pub.topic_name) if link else 0)
+
     def _outputs_matched(self) -> bool:
         pubs = [*self.pub_cmd.values(), *self.pub_ref.values(), *self.pub_est.values()]
-        return all(p.get_subscription_count() >= self.wait_subs for p in pubs)
+        return all(self._matched(p) >= self.wait_subs for p in pubs)
 
     def _ready_to_subscribe(self) -> bool:
         """Subscribe to the samples: outputs matched (wait_for_subscribers) and, with await_trajectory, a
@@ -485,7 +496,14 @@ class ControllerNode(Node):
         jt = MESSAGE_TYPES["sensor"]
         rq = copy(qos.LOOP)
         rq.depth = READER_DEPTH
+        link = self._link
         for a in self.axes:
+            if link is not None:  # the plant in this process hands its samples over directly
+                link.subscribe(self, self.resolve_topic_name(topics.sensor(a)),
+                               lambda m, a=a: self._on_sensor(a, m))
+                link.subscribe(self, self.resolve_topic_name(topics.pressure(a)),
+                               lambda m, a=a: self._on_pressure(a, m))
+                continue
             self.create_subscription(jt, topics.sensor(a), lambda m, a=a: self._on_sensor(a, m), rq)
             self.create_subscription(MESSAGE_TYPES["pressure"], topics.pressure(a),
                                      lambda m, a=a: self._on_pressure(a, m), rq)
@@ -753,13 +771,15 @@ class ControllerNode(Node):
         a = ax.name
         if not ax.matched:  # the first command must not be lost to discovery
             end = time.monotonic() + MATCH_WAIT_S
-            while self.pub_cmd[a].get_subscription_count() < 1 and time.monotonic() < end:
+            while self._matched(self.pub_cmd[a]) < 1 and time.monotonic() < end:
                 time.sleep(0.002)
             ax.matched = True
         sec, nsec = divmod(ns, cv.NS_PER_S)
         m = self.msg_cmd[a]
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.effort[0] = u
+        if self._link is not None:  # the plant in this process first (SPEC 8.3)
+            self._link.publish(self, self._cmd_topic[a], m)
         self.pub_cmd[a].publish(m)
         if ref is not None:   # (none before the first good sample: no reference yet)
             r = self.msg_ref[a]

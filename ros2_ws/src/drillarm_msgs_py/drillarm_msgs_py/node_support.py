@@ -13,16 +13,17 @@ from a crash.
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 
-from . import realtime, schema
+from . import local_link, realtime, schema
 
 EXIT_INVALID_PARAMETERS = 2
 """Process exit code of a node refused at start because of a parameter."""
@@ -67,6 +68,8 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
         d = ParameterDescriptor(name=name, description=f.metadata["description"], read_only=True)
         if f.name == "priority":
             d.integer_range = integer_range(*realtime.PRIORITY_RANGE)
+        elif f.name == "busy_wait_s":
+            d.floating_point_range = float_range(*realtime.BUSY_WAIT_RANGE_S)
         try:
             if f.name == "cpus":  # an empty list has no type of its own
                 d.type = ParameterType.PARAMETER_INTEGER_ARRAY
@@ -216,11 +219,16 @@ def failed_node_line(name: str, exc: BaseException) -> str:
 def culprit(exc: BaseException, nodes: dict[str, object]) -> str | None:
     """Which of ``nodes`` (name -> node) raised ``exc`` out of the executor, from its traceback.
 
-    The outermost frame whose ``self`` is one of the nodes, or an object holding one in its
-    ``node`` attribute (e.g. the recorder's ``Recorder``), names it; else the outermost frame
-    in the module of a node's class. None if neither (a callback of no known node).
+    An exception out of an in-process delivery (``local_link``) names the node whose handler
+    raised, not the publisher whose callback the executor ran. Otherwise the outermost frame
+    whose ``self`` is one of the nodes, or an object holding one in its ``node`` attribute (e.g.
+    the recorder's ``Recorder``), names it; else the outermost frame in the module of a node's
+    class. None if neither (a callback of no known node).
     """
     by_id = {id(n): name for name, n in nodes.items()}
+    handler_node = getattr(exc, local_link.NODE_ATTR, None)  # raised in an in-process delivery
+    if handler_node is not None and id(handler_node) in by_id:
+        return by_id[id(handler_node)]
     files = {}
     for name, n in nodes.items():
         mod = sys.modules.get(type(n).__module__)
@@ -302,8 +310,11 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
             built.append((spec, node))
         nodes = {spec.name: node for spec, node in built}
         rt = [s for s in (getattr(node, "realtime_settings", None) for _, node in built) if s is not None]
+        busy_s = 0.0
         if rt:  # one process, one set of settings: its most demanding node's
             settings = max(rt, key=lambda r: r.priority)
+            busy_s = max(r.busy_wait_s for r in rt)
+            settings = replace(settings, busy_wait_s=busy_s)
             rep = realtime.apply(settings)
             for w in rep.warnings:
                 log.warning(f"real-time setting refused: {w}")
@@ -329,11 +340,14 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
             """A callback raised out of the executor: name its node, take that node out."""
             nonlocal code
             name = culprit(exc, {k: v for k, v in nodes.items() if k not in failed}) or "<unknown>"
-            log.error(f"{failed_node_line(name, exc)}; stopping the run\n{traceback.format_exc()}")
+            tb = "".join(traceback.format_exception(exc))
+            log.error(f"{failed_node_line(name, exc)}; stopping the run\n{tb}")
             code = 1
             if name in nodes and name not in failed:
                 failed.append(name)
                 ex.remove_node(nodes[name])
+                if link is not None:  # nothing more is handed to it, and its publishes stop with it
+                    link.drop_node(nodes[name])
             return name
 
         def spin_after_stop(timeout_s: float) -> None:
@@ -345,11 +359,47 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
                 fail(exc)
 
         grace_end: float | None = None
+        link = local_link.get()
+        paced = [(name, n) for name, n in nodes.items() if hasattr(n, "loop_deadline")]
+
+        def run_due() -> float:
+            """Call ``loop_tick`` of every paced node whose deadline has come; s to the next deadline
+            (inf when none is paced now)."""
+            nxt = math.inf
+            for name, n in paced:
+                if name in failed:
+                    continue
+                d = n.loop_deadline()
+                if d is not None and d <= time.monotonic():
+                    n.loop_tick()
+                    d = n.loop_deadline()
+                if d is not None:
+                    nxt = min(nxt, d - time.monotonic())
+            return max(nxt, 0.0)
+
         # Bounded slices that loop in C++ (EventsExecutor.spin() of rclpy 7.1.6 neither runs
-        # callbacks nor stops on SIGINT; spin_once costs a Python round trip per callback).
+        # callbacks nor stops on SIGINT; spin_once costs a Python round trip per callback). A paced
+        # node (plant_node in real time: ``loop_deadline``/``loop_tick``) is ticked from this loop,
+        # the slice ending at its next deadline: that wakes on time where an rclpy timer did not;
+        # with realtime.busy_wait_s the last part of the wait is spent awake (SPEC 9.1).
+        spun = True
         while running() and (grace_end is None or time.monotonic() < grace_end):
             try:
-                spin(SPIN_SLICE_S if grace_end is None else min(SPIN_SLICE_S, grace_end - time.monotonic()))
+                slice_s = (SPIN_SLICE_S if grace_end is None
+                           else min(SPIN_SLICE_S, grace_end - time.monotonic()))
+                if paced:
+                    to_deadline = run_due()
+                    if to_deadline <= busy_s and spun:  # (the executor gets a slice every period)
+                        end = time.monotonic() + to_deadline
+                        while time.monotonic() < end:
+                            pass
+                        spun = False
+                        continue
+                    slice_s = min(slice_s, max(to_deadline - busy_s, 0.0))
+                spin(slice_s)
+                spun = True
+                if link is not None and link.failures:  # a handler raised inside another node's callback
+                    raise link.take_failures()[0]
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception as exc:  # noqa: BLE001 - a node's callback raised: name it, stop the run

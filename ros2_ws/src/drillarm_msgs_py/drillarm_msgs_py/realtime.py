@@ -37,6 +37,8 @@ add away from the valve. The profile bounds how long a killed peer stays matched
 before the process creates its first node, hence in the environment."""
 MCL_CURRENT, MCL_FUTURE = 1, 2
 """mlockall(2) flags (Linux)."""
+BUSY_WAIT_RANGE_S = (0.0, 0.01)
+"""realtime.busy_wait_s: 0 (sleep until each deadline) up to 10 periods of 1 ms."""
 PRIORITY_RANGE = (0, 98)
 """SCHED_FIFO priority: 0 = normal scheduling (SCHED_OTHER); 99 is left to the kernel's own threads."""
 
@@ -59,12 +61,20 @@ class RealtimeSettings:
     freeze_gc: bool = field(default=True, metadata={"description": (
         "gc.collect(), gc.freeze(), gc.disable() once the node is built: no collection pause inside "
         "the loop. Realtime only")})
+    busy_wait_s: float = field(default=0.0, metadata={"description": (
+        "s before each deadline of the paced loop (plant_node in real time) that the loop thread "
+        "waits awake instead of sleeping, so that a CPU's wake-up from idle is not on the deadline "
+        "(SPEC 9.1); costs that share of a core. 0 = sleep until the deadline. Realtime only")})
 
     def validate(self) -> RealtimeSettings:
         lo, hi = PRIORITY_RANGE
         if not (lo <= int(self.priority) <= hi):
             raise ValueError(f"realtime.priority must be in {lo}..{hi}, got {self.priority!r}")
         ncpu = os.cpu_count() or 1
+        blo, bhi = BUSY_WAIT_RANGE_S
+        if not (blo <= float(self.busy_wait_s) <= bhi):
+            raise ValueError(f"realtime.busy_wait_s must be in [{blo:g}, {bhi:g}] s, "
+                             f"got {self.busy_wait_s!r}")
         bad = [c for c in self.cpus if not 0 <= int(c) < ncpu]
         if bad:
             raise ValueError(f"realtime.cpus must be CPU numbers in 0..{ncpu - 1}, got {list(self.cpus)!r}")
@@ -129,6 +139,8 @@ def apply(settings: RealtimeSettings) -> RealtimeReport:
         gc.freeze()
         gc.disable()
         rep.applied.append("GC frozen")
+    if s.busy_wait_s > 0:
+        rep.applied.append(f"busy wait {s.busy_wait_s * 1e3:g} ms before deadlines")
     return rep
 
 

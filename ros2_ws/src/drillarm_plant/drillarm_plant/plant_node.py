@@ -53,7 +53,7 @@ import time
 from dataclasses import replace
 
 from drillarm_msgs_py import conversions as cv
-from drillarm_msgs_py import qos, topics
+from drillarm_msgs_py import local_link, qos, topics
 from drillarm_msgs_py.diagnostics import PLANT_STATUS, PlantAnnouncement, plant_axis_status
 from drillarm_msgs_py.node_support import (
     NodeSpec,
@@ -90,6 +90,10 @@ ENDED_DIAG_PERIOD_S = 1.0
 """After the end of a lockstep run without exit_at_end: diagnostics ("ended") this often, s."""
 SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
+PUMP_PERIOD_S = 0.001
+"""Lockstep composed with the controller (SPEC 8.3): period of the pump timer that advances the run, s."""
+PUMP_BUDGET_S = 0.002
+"""Longest wall time one pump tick runs periods back to back before it gives the executor back, s."""
 MAX_LAG_S = 0.25
 """Real time / free run: a tick later than this (wall, s) gives the lag up instead of catching up."""
 ACK_WAIT_S = 5.0
@@ -135,10 +139,15 @@ class PlantNode(Node):
         self.skipped = 0
         self.lateness = DelayStats()      # real time: sample publication after its due time, s
         self.tick_gap = DelayStats()      # real time: wall time between timer ticks, s
+        self.wake = DelayStats()          # real time: start of a tick after the deadline it serves, s
+        # real time: per axis, receipt of an accepted command minus the due time of the sample it
+        # answers (stamp -> receipt at the plant, SPEC 9.1), s
+        self.cmd_latency = {a: DelayStats() for a in self.axes}
         self._last_tick_wall = 0.0
         self.start_wall = 0.0
         self.t0_wall_ns = 0
-        self._rt_timer = None
+        self._paced = False              # real time / free run: the spin loop calls loop_tick at deadlines
+        self._pump_timer = None
         self._ready_since: float | None = None
         self._last_diag_wall = 0.0
         self._make_endpoints()
@@ -231,6 +240,10 @@ class PlantNode(Node):
         self.pub_sensor, self.pub_pressure, self.pub_truth = {}, {}, {}
         self.msg_sensor, self.msg_pressure, self.msg_truth = {}, {}, {}
         self.sub_cmd = {}
+        # composed with the controller (SPEC 8.3): the loop's samples and commands also go through the
+        # in-process link; the commands come only from it (no DDS subscription of its own)
+        self._link = local_link.get()
+        self._link_topic: dict[tuple[str, str], str] = {}
         zero_truth = dict.fromkeys(GROUND_TRUTH_FIELDS, 0.0)
         for a in self.axes:
             self.pub_sensor[a] = self.create_publisher(jt, topics.sensor(a), loop)
@@ -242,8 +255,16 @@ class PlantNode(Node):
             self.msg_pressure[a] = cv.pressure_msg(0, 0.0, 0.0)
             self.msg_truth[a] = cv.ground_truth_msg(0, zero_truth)
             vc = topics.valve_current(a)
-            self.sub_cmd[a] = self.create_subscription(MESSAGE_TYPES["valve_current"], vc,
-                                                       lambda m, a=a: self._on_command(a, m), qos.LOOP)
+            if self._link is None:
+                self.sub_cmd[a] = self.create_subscription(MESSAGE_TYPES["valve_current"], vc,
+                                                           lambda m, a=a: self._on_command(a, m), qos.LOOP)
+            else:
+                for kind, pub in (("sensor", self.pub_sensor[a]), ("pressure", self.pub_pressure[a])):
+                    self._link_topic[(a, kind)] = pub.topic_name
+                    self._link.advertise(self, pub.topic_name)
+                vc = self.resolve_topic_name(vc)
+                self._link_topic[(a, "valve_current")] = vc
+                self._link.subscribe(self, vc, lambda m, a=a: self._on_command(a, m))
         self.pub_clock = (self.create_publisher(MESSAGE_TYPES["clock"], topics.CLOCK,
                                                 qos.writer_qos(qos.CLOCK))
                           if self.clock_mode == "lockstep" else None)
@@ -255,14 +276,18 @@ class PlantNode(Node):
         self._traj_subs = 0
 
     def _graph_ready(self) -> bool:
+        link = self._link
         for a in self.axes:
-            if self.pub_sensor[a].get_subscription_count() < self.wait_subs:
+            local = link.subscriber_count(self._link_topic[(a, "sensor")]) if link is not None else 0
+            if self.pub_sensor[a].get_subscription_count() + local < self.wait_subs:
                 return False
             if self.pub_truth[a].get_subscription_count() < self.wait_truth:
                 return False
         if self.wait_pubs > 0:
             for a in self.axes:
-                if self.sub_cmd[a].get_publisher_count() < self.wait_pubs:
+                n = (self.sub_cmd[a].get_publisher_count() if link is None
+                     else link.publisher_count(self._link_topic[(a, "valve_current")]))
+                if n < self.wait_pubs:
                     return False
         return True
 
@@ -272,9 +297,15 @@ class PlantNode(Node):
         return t if self.clock_mode == "lockstep" else self.t0_wall_ns + t
 
     def _publish_sample(self, sensors: bool = True) -> None:
-        """Ground truth (and /clock) of t_k; with ``sensors`` also the sensor and pressure samples."""
+        """Ground truth (and /clock) of t_k; with ``sensors`` also the sensor and pressure samples.
+        The sample is current before it goes out: composed with the controller, its answer comes
+        back inside this call (SPEC 8.3)."""
         p = self.plant
         ns = self._stamp_ns()
+        self.t_pub = p.t_ns
+        self._sample_wall = time.monotonic()
+        for a in self.axes:
+            self._answered[a] = False
         sec, nsec = divmod(ns, cv.NS_PER_S)
         if self.pub_clock is not None:
             c = self.msg_clock.clock
@@ -296,6 +327,11 @@ class PlantNode(Node):
                 pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
                 pr.position[0] = m.p1
                 pr.position[1] = m.p2
+                link = self._link
+                if link is not None:  # the in-process controller first: its answer does not wait for DDS
+                    if not silent:
+                        link.publish(self, self._link_topic[(a, "sensor")], s)
+                    link.publish(self, self._link_topic[(a, "pressure")], pr)
                 if not silent:
                     self.pub_sensor[a].publish(s)
                 self.pub_pressure[a].publish(pr)
@@ -306,9 +342,6 @@ class PlantNode(Node):
             for i, key in enumerate(GROUND_TRUTH_FIELDS):
                 gp[i] = tr[key]
             self.pub_truth[a].publish(g)
-            self._answered[a] = False
-        self.t_pub = p.t_ns
-        self._sample_wall = time.monotonic()
 
     def _step(self, currents: dict[str, float]) -> bool:
         """One period; True when the run has reached its end."""
@@ -348,6 +381,8 @@ class PlantNode(Node):
             if verdict is Verdict.CLAMPED:
                 st.clamped += 1
             self._soft[axis].command()
+            if self.mode == "realtime":
+                self.cmd_latency[axis].add(now - due)
         elif verdict is Verdict.NONFINITE:
             st.rejected += 1
             if st.rejected == 1 or st.rejected % 1000 == 0:
@@ -368,6 +403,8 @@ class PlantNode(Node):
         if self.mode in ("lockstep", "free_run") and ns == t_expect:
             self._answered[axis] = True
             if all(self._answered.values()):
+                if self._pump_timer is not None:
+                    return  # handed over in-process, maybe inside _publish_sample: the pump advances
                 if self.mode == "free_run":
                     self._resume_lockstep()
                 self._lockstep_advance()
@@ -379,6 +416,21 @@ class PlantNode(Node):
 
     def _held(self) -> dict[str, float]:
         return {a: g.current for a, g in self._gate.items()}
+
+    def _pump(self) -> None:
+        """Lockstep composed with the controller (SPEC 8.3): run the periods whose commands have all
+        come, back to back, for at most PUMP_BUDGET_S; the commands come back inside
+        ``_publish_sample`` through the in-process link. A complete answer in free run resumes
+        lockstep here too."""
+        if self.mode not in ("lockstep", "free_run") or not all(self._answered.values()):
+            return
+        if self.mode == "free_run":
+            self._resume_lockstep()
+        end = time.monotonic() + PUMP_BUDGET_S
+        while True:
+            self._lockstep_advance()
+            if self.mode != "lockstep" or not all(self._answered.values()) or time.monotonic() >= end:
+                return
 
     def _lockstep_advance(self) -> None:
         self.waiting_s += time.monotonic() - self._sample_wall
@@ -399,6 +451,8 @@ class PlantNode(Node):
             g.start(now)  # the watchdog counts from the start
         if self.clock_mode == "lockstep":
             self.mode = "lockstep"
+            if self._link is not None:
+                self._pump_timer = self.create_timer(PUMP_PERIOD_S, self._pump, clock=self._steady)
         else:
             self.mode = "realtime"
             self._start_wall_timer(now)
@@ -414,10 +468,18 @@ class PlantNode(Node):
     def _start_wall_timer(self, now: float | None = None) -> None:
         self._pacer.restart(time.monotonic() if now is None else now, self.plant.k)
         self._last_tick_wall = 0.0
-        if self._rt_timer is None:
-            self._rt_timer = self.create_timer(self.plant.period_s, self._wall_tick, clock=self._steady)
-        else:
-            self._rt_timer.reset()
+        self._paced = True
+
+    # --- the paced loop (node_support.run_nodes, SPEC 9.1) --------------------------------------
+    def loop_deadline(self) -> float | None:
+        """Monotonic time (s) the next period is due in real time / free run, else None. The spin
+        loop of the process sleeps in the executor until then and calls ``loop_tick``: an rclpy
+        timer wakes through the EventsExecutor's timer thread and was measured ~10x later at p99
+        (README, "The realtime loop")."""
+        return self._pacer.due(self.plant.k + 1) if self._paced else None
+
+    def loop_tick(self) -> None:
+        self._wall_tick()
 
     def _controller_lost(self) -> None:
         self.losses += 1
@@ -434,7 +496,7 @@ class PlantNode(Node):
 
     def _resume_lockstep(self) -> None:
         self.get_logger().warning(f"complete commands for t = {self.t_pub * 1e-9:.6f} s: lockstep resumed")
-        self._rt_timer.cancel()
+        self._paced = False
         self.mode = "lockstep"
 
     def _wall_tick(self) -> None:
@@ -444,6 +506,8 @@ class PlantNode(Node):
         rt = self.mode == "realtime"
         if rt and self._last_tick_wall:
             self.tick_gap.add(now - self._last_tick_wall)
+        if rt:
+            self.wake.add(now - self._pacer.due(self.plant.k + 1))
         self._last_tick_wall = now
         period = self.plant.period_s
         steps, drop = self._pacer.tick(now, self.plant.k)
@@ -558,8 +622,9 @@ class PlantNode(Node):
                 self._publish_diagnostics()
 
     def _finish(self) -> None:
-        if self._rt_timer is not None:
-            self._rt_timer.cancel()
+        self._paced = False
+        if self._pump_timer is not None:
+            self._pump_timer.cancel()
         prev = self.mode
         self.mode = "ended"
         wall = time.monotonic() - self.start_wall
@@ -601,7 +666,8 @@ class PlantNode(Node):
                  "late_commands": st.late, "stale_commands": st.stale, "watchdog_trips": st.trips,
                  "watchdog_active": st.tripped,
                  "applied_current_A": float(p.applied_current[a]), "silenced_samples": st.silenced,
-                 "reengage_ramped_periods": self._soft[a].ramped}))
+                 "reengage_ramped_periods": self._soft[a].ramped,
+                 **self.cmd_latency[a].summary("command_latency")}))
             if level != "OK":
                 worst = "WARN"
         if self.mode == "free_run":
@@ -618,7 +684,8 @@ class PlantNode(Node):
              "controller_losses": self.losses, "overruns": self.overruns, "end_periods": self.n_end,
              "skipped_samples": self.skipped,
              "late_samples": self.lateness.count_above(p.period_s),
-             **self.lateness.summary("publish_lateness"), **self.tick_gap.summary("tick_interval")}))
+             **self.lateness.summary("publish_lateness"), **self.tick_gap.summary("tick_interval"),
+             **self.wake.summary("wake_lateness")}))
         self.pub_diag.publish(cv.diagnostic_array(ns, statuses))
 
 
