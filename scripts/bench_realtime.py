@@ -38,7 +38,7 @@ from pathlib import Path
 from drillarm_bringup.analysis import load_run, score_run
 from drillarm_bringup.launcher import RunSpec, run_graph
 
-BUSY_WAIT_S = 0.0006
+BUSY_WAIT_S = float(os.environ.get("DRILLARM_BENCH_BUSY_S", "0.0006"))
 """composed_rt_busy: realtime.busy_wait_s of the plant (and the recorder, where it does nothing)."""
 NO_RT = {"realtime.priority": 0, "realtime.lock_memory": False, "realtime.freeze_gc": False}
 VARIANTS = {

@@ -2,7 +2,7 @@
 """Realtime soak of the real graph: memory growth and deadline misses over a long run.
 
     source scripts/bootstrap.sh
-    python scripts/soak.py [--minutes 10] [--controller pltv_mpc_paper] [--out DIR] [--keep-bag]
+    python scripts/soak.py [--minutes 10] [--controller pltv_mpc] [--out DIR] [--keep-bag]
 
 Runs plant_node, controller_node and recorder_node (the launcher's ``run_graph``, realtime,
 1 kHz) on a generated scenario ``soak.yaml`` (written into the output folder): both axes
@@ -134,8 +134,8 @@ def rate_per_min(series: list[tuple[float, float]], t_a: float, t_b: float) -> f
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0)
-    # the paper-optimum set: the PSO-tuned pltv_mpc is too slow per step for the 1 kHz realtime loop here
-    ap.add_argument("--controller", default="pltv_mpc_paper")
+    # the shipped default (PSO-tuned): with DAQP and the compiled period its step fits the 1 kHz loop
+    ap.add_argument("--controller", default="pltv_mpc")
     ap.add_argument("--out", type=Path, default=None, help="output folder (default runs/soak-<timestamp>)")
     ap.add_argument("--sample-s", type=float, default=10.0)
     ap.add_argument("--warmup-s", type=float, default=60.0)

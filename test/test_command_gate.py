@@ -56,17 +56,29 @@ def test_out_of_order_and_duplicate_commands_are_refused():
     assert g.current == 0.004
 
 
-def test_zero_is_always_accepted_but_does_not_extend_validity():
+def test_zero_is_always_accepted_and_extends_validity_only_as_a_fresh_answer():
     g = gate()
     offer(g, 10, 0.011, 0.004)
-    # the controller's "stale input: 0 A" answer carries the stamp of its last sample, long ago
-    assert offer(g, 10, 0.011 + 0.2, 0.0) is Verdict.APPLIED and g.current == 0.0
-    assert g.expired(0.011 + 0.2)
-    # and 0 A as a fresh answer does not keep the valve "valid" either
+    # the controller's "stale input: 0 A" answers carry the stamp of its last sample, long ago:
+    # applied, but the watchdog trips on time
+    for t in (0.03, 0.06, 0.2):
+        assert offer(g, 10, t, 0.0) is Verdict.APPLIED and g.current == 0.0
+    assert not g.expired(0.010 + TIMEOUT) and g.expired(0.010 + TIMEOUT + 1e-6)
+    # 0 A stamped with an old sample that was never answered: applied, and it keeps nothing valid
     g2 = gate()
-    offer(g2, 0, 0.001, 0.004)
-    offer(g2, 40, 0.041, 0.0)
-    assert g2.expired(TIMEOUT + 1e-3 + 1e-9)
+    offer(g2, 0, 0.0005, 0.004)
+    assert offer(g2, 1, 0.001 + TIMEOUT + 0.01, 0.0) is Verdict.APPLIED
+    assert g2.expired(0.001 + TIMEOUT + 0.01)
+    # fresh 0 A answers (a controller holding the arm at rest with exactly 0 A) keep the valve's
+    # commands valid, sample after sample, as non-zero ones do
+    g3 = gate()
+    for k in range(200):
+        assert offer(g3, k, k * TS + 3e-4, 0.0) is Verdict.APPLIED
+        assert not g3.expired(k * TS + 3e-4)
+    assert not g3.expired(199 * TS + TIMEOUT) and g3.expired(199 * TS + TIMEOUT + 1e-6)
+    # and a non-zero answer after them must still be newer than the newest 0 A
+    assert offer(g3, 199, 0.1995, 0.004) is Verdict.OUT_OF_ORDER
+    assert offer(g3, 200, 0.2003, 0.004) is Verdict.APPLIED
 
 
 def test_watchdog_counts_from_the_stamp_not_the_arrival():

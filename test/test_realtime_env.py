@@ -121,3 +121,14 @@ def test_busy_wait_is_reported_when_applied():
     rep = realtime.apply(realtime.RealtimeSettings(priority=0, lock_memory=False, freeze_gc=False,
                                                    busy_wait_s=0.0005))
     assert rep.applied == ["busy wait 0.5 ms before deadlines"] and not rep.warnings
+
+
+@pytest.mark.graph
+def test_realtime_cpus_given_as_a_list_is_applied(start_node):
+    # ``-p realtime.cpus:=[0]``: the default, an empty list, must not type the parameter (rclpy would
+    # make it a byte array and refuse the integer list: the node did not start)
+    p = start_node("drillarm_plant", "plant_node", {"scenario": "step_slew", "clock_mode": "realtime",
+                                                    "realtime.cpus": [0], "realtime.priority": 0})
+    out = _wait_for(p, "real-time settings")
+    assert "real-time settings: CPUs [0]" in out, out
+    assert os.sched_getaffinity(p.pid) == {0}

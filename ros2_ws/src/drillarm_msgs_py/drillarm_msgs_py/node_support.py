@@ -75,9 +75,15 @@ def declare_realtime(node, active: bool, defaults: realtime.RealtimeSettings | N
                 d.type = ParameterType.PARAMETER_INTEGER_ARRAY
                 # `cpus: []` in a parameter file (a ros2 param dump): rcl gives it no type (NOT_SET),
                 # which would leave the parameter uninitialised; it is the empty list
-                empty = _override(node, name, _NO_OVERRIDE) is None
-                v = node.declare_parameter(name, [] if empty else list(getattr(defaults, f.name)), d,
-                                           ignore_override=empty).value
+                ov = _override(node, name, _NO_OVERRIDE)
+                empty = ov is None
+                if ov is _NO_OVERRIDE or empty:
+                    v = node.declare_parameter(name, [] if empty else list(getattr(defaults, f.name)), d,
+                                               ignore_override=empty).value
+                else:  # a given list: declared by type, since an empty default would type it BYTE_ARRAY
+                    from rclpy.parameter import Parameter
+
+                    v = node.declare_parameter(name, Parameter.Type.INTEGER_ARRAY, d).value
                 v = tuple(int(c) for c in (v or ()))
             else:
                 v = node.declare_parameter(name, getattr(defaults, f.name), d).value
@@ -387,16 +393,20 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
             try:
                 slice_s = (SPIN_SLICE_S if grace_end is None
                            else min(SPIN_SLICE_S, grace_end - time.monotonic()))
-                if paced:
-                    to_deadline = run_due()
-                    if to_deadline <= busy_s and spun:  # (the executor gets a slice every period)
-                        end = time.monotonic() + to_deadline
-                        while time.monotonic() < end:
-                            pass
-                        spun = False
-                        continue
-                    slice_s = min(slice_s, max(to_deadline - busy_s, 0.0))
-                spin(slice_s)
+                to_deadline = run_due() if paced else math.inf
+                if to_deadline <= busy_s and spun:  # (the executor gets a slice every period)
+                    end = time.monotonic() + to_deadline
+                    while time.monotonic() < end:
+                        pass
+                    spun = False
+                    continue
+                if to_deadline < math.inf:
+                    # paced: one event at a time, up to the deadline. spin_until_future_complete leaks
+                    # ~32 B per call in rclpy 7.1.6 (native, not collectable; measured), which at one
+                    # call a period grew the plant 18 MB in a 10 min soak; spin_once does not.
+                    ex.spin_once(timeout_sec=min(slice_s, max(to_deadline - busy_s, 0.0)))
+                else:
+                    spin(slice_s)
                 spun = True
                 if link is not None and link.failures:  # a handler raised inside another node's callback
                     raise link.take_failures()[0]

@@ -16,7 +16,10 @@ stamp), not after its arrival. Hence
   (:attr:`Verdict.FUTURE`): it answers no sample yet published, and accepting its stamp would make
   every real answer out of order;
 - 0 A is accepted whatever its stamp (de-energising is always safe; the controller's "stale input:
-  0 A" answers carry the stamp of the last sample it had), but it does not extend the validity;
+  0 A" answers carry the stamp of the last sample it had). It extends the validity only as a fresh
+  answer (a stamp newer than the newest accepted one, neither stale nor ahead), like any other
+  command: a controller holding the arm with exactly 0 A (its standstill hold at rest) is there,
+  while its repeated stale answers do not keep the watchdog off;
 - the watchdog: once the newest accepted command is older than ``timeout_s`` the valve gets 0 A.
 
 Times are seconds on one monotonic clock (the plant's ``time.monotonic``); the caller maps a stamp
@@ -61,7 +64,7 @@ class CommandGate:
     future_s: float = 1e-3
     current: float = 0.0               # the held command, A
     valid_from: float = -math.inf      # the newest accepted command is valid for timeout_s from here, s
-    newest_stamp: int = -1             # stamp of the newest accepted non-zero command, ns
+    newest_stamp: int = -1             # stamp of the newest accepted fresh command, ns
     # (arrival, current, valid_from after it) of the applied commands of the last history_s, oldest first
     history: deque = field(default_factory=deque)
 
@@ -77,6 +80,10 @@ class CommandGate:
         if not math.isfinite(u):
             return Verdict.NONFINITE
         if u == 0.0:
+            if (due_s - arrival_s <= self.future_s and stamp_ns > self.newest_stamp
+                    and arrival_s - due_s <= self.timeout_s):  # a fresh answer: valid like any other
+                self.newest_stamp = stamp_ns
+                self.valid_from = max(self.valid_from, min(due_s, arrival_s))
             self._apply(0.0, arrival_s, record)
             return Verdict.APPLIED
         if due_s - arrival_s > self.future_s:

@@ -15,7 +15,8 @@ Clock protocols (docs/SPEC.md; the what, not the why, is summarised here):
   real-time pace until a complete answer to the current sample resumes lockstep. At the end
   (``duration_s``, the same period count as drillarm_sim.simulate) it exits 0 with
   ``exit_at_end``, else stays with sim time paused and republishes its diagnostics;
-- realtime (``clock_mode: realtime``, SPEC 9.1): a wall-clock timer at ``period_s``, the latest
+- realtime (``clock_mode: realtime``, SPEC 9.1): ticked at each ``period_s`` deadline by the
+  process's spin loop (``loop_deadline``/``loop_tick``, node_support.run_nodes), the latest
   command held, a late tick caught up (every missed period integrated, only the newest sample
   sent, a lag beyond ``MAX_LAG_S`` given up as ``overruns``); a command is valid for
   ``watchdog_timeout_s`` after the stamp of the sample it answers: one already older on arrival is
@@ -36,10 +37,16 @@ period that ended at t_k, [t_(k-1), t_k] (``Plant.truth()``).
 
 Diagnostics (``/diagnostics``, every 100 periods in lockstep/free run, 10 Hz in real time):
 one status per axis (``plant_node/<axis>``: commands, rejected_nonfinite, clamped,
-late_commands, stale_commands, watchdog_trips, applied_current_A, silenced_samples) and one for the node
-(mode, periods, sim_time_s, wall_s, waiting_time_s: wall time spent waiting for commands,
-controller_losses, overruns, skipped_samples, stamp_origin_ns and, in real time,
-``publish_lateness_*`` (p50/p99/max/mean, s), ``late_samples`` and ``tick_interval_*``).
+late_commands, stale_commands, watchdog_trips, applied_current_A, silenced_samples and, in real
+time, ``command_latency_*``: receipt of an accepted command minus its sample's due time) and one
+for the node (mode, periods, sim_time_s, wall_s, waiting_time_s: wall time spent waiting for
+commands, controller_losses, overruns, skipped_samples, stamp_origin_ns and, in real time,
+``publish_lateness_*`` (p50/p99/max/mean, s), ``late_samples``, ``tick_interval_*`` and
+``wake_lateness_*``: a tick's start after its deadline).
+
+Composed with controller_node (``compose``, SPEC 8.3) the samples and commands also go through the
+in-process link (``drillarm_msgs_py.local_link``); in lockstep the plant then advances from a pump
+timer (``_pump``) instead of inside the command's callback.
 
 Parameters are declared with descriptors (units, ranges). Invalid values are refused at
 start (fatal log line with the reason, exit code 2) and at run time (set refused with the
@@ -90,6 +97,8 @@ ENDED_DIAG_PERIOD_S = 1.0
 """After the end of a lockstep run without exit_at_end: diagnostics ("ended") this often, s."""
 SUPERVISE_PERIOD_S = 0.02
 """Wall-clock supervision timer (start conditions, lockstep timeout, real-time diagnostics), s."""
+START_POLL_S = 0.001
+"""Real time, before the start: how often the spin loop returns to see the run start, s."""
 PUMP_PERIOD_S = 0.001
 """Lockstep composed with the controller (SPEC 8.3): period of the pump timer that advances the run, s."""
 PUMP_BUDGET_S = 0.002
@@ -472,14 +481,22 @@ class PlantNode(Node):
 
     # --- the paced loop (node_support.run_nodes, SPEC 9.1) --------------------------------------
     def loop_deadline(self) -> float | None:
-        """Monotonic time (s) the next period is due in real time / free run, else None. The spin
-        loop of the process sleeps in the executor until then and calls ``loop_tick``: an rclpy
-        timer wakes through the EventsExecutor's timer thread and was measured ~10x later at p99
-        (README, "The realtime loop")."""
-        return self._pacer.due(self.plant.k + 1) if self._paced else None
+        """Monotonic time (s) the next period is due in real time / free run (before a realtime
+        start: the next poll, START_POLL_S away), else None. The spin loop of the process sleeps in
+        the executor until then and calls ``loop_tick``: an rclpy timer wakes through the
+        EventsExecutor's timer thread and was measured ~10x later at p99 (README, "The realtime
+        loop")."""
+        if self._paced:
+            return self._pacer.due(self.plant.k + 1)
+        if self.clock_mode == "realtime" and self.mode == "waiting":
+            # the run starts inside some callback: short slices, so the first tick is not a spin slice
+            # (up to node_support.SPIN_SLICE_S) late; the soak saw a 50 ms gap -> stale -> watchdog
+            return time.monotonic() + START_POLL_S
+        return None
 
     def loop_tick(self) -> None:
-        self._wall_tick()
+        if self._paced:
+            self._wall_tick()
 
     def _controller_lost(self) -> None:
         self.losses += 1
