@@ -59,9 +59,9 @@ def test_a_handler_that_raises_takes_only_its_node_out():
     link.subscribe(plant, "/cmd", got.append)
     link.publish(plant, "/s", 1)   # does not raise into the publisher
     assert got == [1]              # the next handler still ran
-    (exc,) = link.take_failures()
+    exc = link.next_failure()
     assert isinstance(exc, RuntimeError) and getattr(exc, NODE_ATTR) is bad
-    assert link.take_failures() == []
+    assert link.next_failure() is None
     # the failed node is out: nothing is handed to it, what it publishes is not delivered
     link.publish(plant, "/s", 2)
     link.publish(plant, "/other", 3)
@@ -79,7 +79,8 @@ def test_culprit_names_the_handlers_node_not_the_publisher():
 
     link.subscribe(ctrl, "/s", boom)
     link.publish(plant, "/s", None)
-    (exc,) = link.take_failures()
+    exc = link.next_failure()
+    assert link.next_failure() is None
     assert culprit(exc, {"plant_node": plant, "controller_node": ctrl}) == "controller_node"
 
 

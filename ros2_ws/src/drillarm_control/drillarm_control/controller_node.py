@@ -476,14 +476,9 @@ class ControllerNode(Node):
         if self._ready_to_subscribe():
             self._make_subscriptions()
 
-    def _matched(self, pub) -> int:
-        """Subscriptions matched by ``pub``: over DDS and, composed with the plant, in-process (SPEC 8.3)."""
-        link = self._link
-        return pub.get_subscription_count() + (link.subscriber_count(pub.topic_name) if link else 0)
-
     def _outputs_matched(self) -> bool:
         pubs = [*self.pub_cmd.values(), *self.pub_ref.values(), *self.pub_est.values()]
-        return all(self._matched(p) >= self.wait_subs for p in pubs)
+        return all(local_link.matched_subscriptions(p) >= self.wait_subs for p in pubs)
 
     def _ready_to_subscribe(self) -> bool:
         """Subscribe to the samples: outputs matched (wait_for_subscribers) and, with await_trajectory, a
@@ -771,7 +766,7 @@ class ControllerNode(Node):
         a = ax.name
         if not ax.matched:  # the first command must not be lost to discovery
             end = time.monotonic() + MATCH_WAIT_S
-            while self._matched(self.pub_cmd[a]) < 1 and time.monotonic() < end:
+            while local_link.matched_subscriptions(self.pub_cmd[a]) < 1 and time.monotonic() < end:
                 time.sleep(0.002)
             ax.matched = True
         sec, nsec = divmod(ns, cv.NS_PER_S)

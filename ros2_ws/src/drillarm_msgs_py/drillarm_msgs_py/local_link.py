@@ -93,9 +93,9 @@ class LocalLink:
                 continue
             self.delivered += 1
 
-    def take_failures(self) -> list[BaseException]:
-        out, self.failures = self.failures, []
-        return out
+    def next_failure(self) -> BaseException | None:
+        """The oldest handler exception not yet reported (and forget it), or None."""
+        return self.failures.pop(0) if self.failures else None
 
 
 _LINK: LocalLink | None = None
@@ -117,3 +117,10 @@ def disable() -> None:
 def get() -> LocalLink | None:
     """The process's link, or None when its nodes talk over DDS only (the default)."""
     return _LINK
+
+
+def matched_subscriptions(pub) -> int:
+    """Subscriptions matched by the rclpy publisher ``pub``: over DDS plus, with the link on, the
+    in-process handlers of its topic (what a node waits for before its first sample or command)."""
+    n = pub.get_subscription_count()
+    return n + _LINK.subscriber_count(pub.topic_name) if _LINK is not None else n

@@ -408,8 +408,9 @@ def run_nodes(specs: Sequence[NodeSpec], args: list[str] | None = None, *,
                 else:
                     spin(slice_s)
                 spun = True
-                if link is not None and link.failures:  # a handler raised inside another node's callback
-                    raise link.take_failures()[0]
+                failure = link.next_failure() if link is not None else None
+                if failure is not None:  # a handler raised inside another node's callback (one per turn)
+                    raise failure
             except (KeyboardInterrupt, ExternalShutdownException):
                 raise
             except Exception as exc:  # noqa: BLE001 - a node's callback raised: name it, stop the run

@@ -287,8 +287,7 @@ class PlantNode(Node):
     def _graph_ready(self) -> bool:
         link = self._link
         for a in self.axes:
-            local = link.subscriber_count(self._link_topic[(a, "sensor")]) if link is not None else 0
-            if self.pub_sensor[a].get_subscription_count() + local < self.wait_subs:
+            if local_link.matched_subscriptions(self.pub_sensor[a]) < self.wait_subs:
                 return False
             if self.pub_truth[a].get_subscription_count() < self.wait_truth:
                 return False
