@@ -92,6 +92,36 @@ def test_numba_expm_and_zoh_match_scipy():
     assert np.allclose(bd, e[:3, 3:], rtol=1e-11, atol=1e-15)
 
 
+def test_block_zoh_equals_expm_of_the_augmented_matrix_bit_for_bit():
+    """zoh works on the blocks of [A B; 0 0] (a third of the products); it must give exactly what
+    expm of the whole augmented matrix gives, since the MPC's published figures were computed with
+    that, and offline and lockstep share the code either way."""
+    rng = np.random.default_rng(7)
+    cases = []
+    for axis in ("slew", "pitch"):
+        m = build_model(axis)
+        for _ in range(50):
+            ac = np.zeros((3, 3))
+            ac[0, 1] = ac[1, 2] = 1.0
+            # the linearised axes' range: -a1 up to ~1e6 1/s^2, -a2 up to ~1e3 1/s, b up to ~1e6
+            ac[2] = -np.abs(rng.normal(size=3)) * 10.0 ** rng.uniform(-1, 6, size=3)
+            ac[2, rng.integers(0, 3)] = 0.0           # exact zeros exercise the skipped products
+            bc = np.zeros((3, 2))
+            bc[2, 0] = 10.0 ** rng.uniform(2, 6) * rng.choice((-1.0, 1.0))
+            bc[2, 1] = 1.0
+            cases.append((ac, bc))
+        cases.append((np.array([[0, 1, 0], [0, 0, 1], [0, -m.a1(m.y_min), -m.a2()]], dtype=float),
+                      np.array([[0.0, 0.0], [-0.0, 0.0], [5e6, 1.0]])))
+    for ac, bc in cases:
+        ad, bd = K.zoh(ac, bc, TS)
+        big = np.zeros((5, 5))
+        big[:3, :3], big[:3, 3:] = ac * TS, bc * TS
+        e = K.expm(big)
+        assert np.all(np.isfinite(e)), (ac, bc)
+        assert np.array_equal(ad, e[:3, :3]) and np.array_equal(bd, e[:3, 3:]), (ac, bc)
+        assert np.array_equal(np.signbit(ad), np.signbit(e[:3, :3]))
+
+
 # --- ESO (SPEC 4.1) ---------------------------------------------------------------------------
 @pytest.mark.parametrize("axis", ["slew", "pitch"])
 @pytest.mark.parametrize("w0", [30.0, 100.0, 400.0])
@@ -346,15 +376,39 @@ def test_nan_measurement_never_reaches_the_valve(name):
     assert c.diagnostics.rejected_inputs >= 10
 
 
-def test_bad_reference_refused_before_state_changes():
+def _controller_state(c) -> list[np.ndarray]:
+    sup, mpc = c.supervisor, c.mpc
+    return [a.copy() for a in (c._cs, c.eso.z, c.eso._zp, sup.state, sup.hist, sup.noise.state, mpc.plan,
+                               mpc._ist, c.diagnostics.z)]
+
+
+@pytest.mark.parametrize("steps_before", [0, 5])
+def test_bad_reference_refused_before_state_changes(steps_before):
+    """0 steps: the Python step checks the preview; 5 steps: the compiled period is set up and checks
+    the numbers itself. Either way a refused reference changes nothing."""
     c = make_controller("slew", "pltv_mpc")
     c.reset(0.5, 3.5e6, 3.5e6)
-    z_before = list(c.diagnostics.z)
+    good = np.full(c.preview + 1, 0.5)
+    for _ in range(steps_before):
+        c.step(0.5, 3.5e6, 3.5e6, good)
+    assert (c._period_args is not None) == (steps_before > 0)     # which path judged the reference
+    before = _controller_state(c)
     with pytest.raises(ValueError, match="preview"):
         c.step(0.5, 3.5e6, 3.5e6, np.zeros(3))
-    with pytest.raises(ValueError, match="non-finite"):
-        c.step(0.5, 3.5e6, 3.5e6, np.full(c.preview + 1, np.nan))
-    assert list(c.diagnostics.z) == z_before
+    with pytest.raises(ValueError, match="1-D"):
+        c.step(0.5, 3.5e6, 3.5e6, np.zeros((2, c.preview + 1)))
+    for bad in (np.nan, np.inf, -np.inf):
+        for where in (0, c.preview // 2, c.preview):
+            ref = good.copy()
+            ref[where] = bad
+            with pytest.raises(ValueError, match="non-finite"):
+                c.step(0.5, 3.5e6, 3.5e6, ref)
+    after = _controller_state(c)
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(before, after, strict=True))
+    # what the compiled call cannot take directly is converted first (a list, a strided view)
+    i_list = c.step(0.5, 3.5e6, 3.5e6, good.tolist())
+    i_view = c.step(0.5, 3.5e6, 3.5e6, np.repeat(good, 2)[::2])
+    assert math.isfinite(i_list) and math.isfinite(i_view)
 
 
 # --- standstill supervision (SPEC 4.2a) --------------------------------------------------------

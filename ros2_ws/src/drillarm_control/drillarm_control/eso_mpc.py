@@ -41,8 +41,9 @@ from drillarm_description.slots import SlotLayout
 from drillarm_msgs_py.diagnostics import ControllerStatus
 from numba import njit
 
+from . import array_table as AT
 from . import kernels as K
-from .base import StepDiagnostics, check_reference_status, finite_measurement
+from .base import check_reference_status, finite_measurement
 from .deadzone import DeadZoneCompensator, dz_command, dz_effective, dz_inverse
 from .delay import DelayCompensatedESO, DelayParams, DriveHistory
 from .eso import ModelESO, _correct, _predict, grid_index
@@ -59,12 +60,9 @@ from .standstill import (
     supervisor_observe,
     supervisor_update,
 )
+from .step_record import STATUS_BY_CODE, EsoMpcDiagnostics, PeriodOut, QpKind
 
 __all__ = ["EsoMpcController", "StandstillParams"]
-
-_HOLD_INFO = {"qp_status": "hold", "fallback": None, "osqp_solve_time_s": 0.0, "osqp_run_time_s": 0.0,
-              "iterations": 0}
-
 
 FIN_I, FIN_U, FIN_U_EFF, FIN_B, FIN_W_FRIC = 0, 1, 2, 3, 4
 FIN_SIZE = 5
@@ -135,21 +133,12 @@ PeriodSetting = SlotLayout.define("PeriodSetting", [(0, (
     ("GRID_N", "ESO grid cells"),
 ))], module=__name__, summary="Settings of :func:`eso_mpc_period`.")
 
-PeriodOut = SlotLayout.define("PeriodOut", [(0, (
-    ("LOST", "1: the estimate is lost (dropouts or non-finite): the caller closes the valve"),
-    ("I", "valve command, A"),
-    ("STATUS", "0 ok, 1 rejected input, 2 fallback"),
-    ("HOLDING", "1: in the hold"),
-    ("STUCK", "1: stuck"),
-    ("QP", "1: the MPC ran (its last_info is this period's)"),
-))], module=__name__, summary="Outcome of :func:`eso_mpc_period`.")
-
-_STATUS_CODES = (ControllerStatus.OK, ControllerStatus.REJECTED_INPUT, ControllerStatus.FALLBACK)
-"""ControllerStatus by :data:`PeriodOut` STATUS code."""
+_QP_HOLD, _QP_COMPILED = float(QpKind.HOLD), float(QpKind.COMPILED)
+"""PeriodOut QP codes the compiled period writes (numba takes them as constants)."""
 
 
 @njit(cache=True)
-def eso_mpc_period(cs, ps, position, p1, p2, ref, still, pv, ad, g, lc, zp, z, kv, sp, st, hist, nz,
+def eso_mpc_period(cs, ps, position, p1, p2, ref, pv, ad, g, lc, zp, z, kv, sp, st, hist, nz,
                    w, w_zero, ref_eff, x0, fin, cfg, work, n_fin, l_off, m_rows, o_px, o_q, o_ax, o_yfree,
                    o_srsp, p_rows, p_ptr, a_rows, a_ptr, h, ag, f, bu, bl, sense, xs, x, addrs, res_i32,
                    res_f64, plan, ist, mpc_du_max, mpc_u_max, mout, out):
@@ -159,6 +148,11 @@ def eso_mpc_period(cs, ps, position, p1, p2, ref, still, pv, ad, g, lc, zp, z, k
     arithmetic in the same order as the Python step, so both give the same numbers bit for bit
     (test_compiled_period). Returns the valve command, A (0 and LOST when the estimate is lost)."""
     n = int(ps[PeriodSetting.N])
+    rs = K.reference_status(ref, n)
+    out[PeriodOut.REF_OK] = 1.0 if rs != 0 else 0.0
+    if rs == 0:
+        return 0.0                     # refused before any state is touched (the caller raises)
+    still = rs == 2
     ok = math.isfinite(position) and math.isfinite(p1) and math.isfinite(p2)
     k = kv[0]
     grid0, gstep, gn = ps[PeriodSetting.GRID0], ps[PeriodSetting.GRID_STEP], int(ps[PeriodSetting.GRID_N])
@@ -246,8 +240,54 @@ def eso_mpc_period(cs, ps, position, p1, p2, ref, still, pv, ad, g, lc, zp, z, k
     cs[CtrlSlot.STEPS] += 1.0
     out[PeriodOut.I] = i
     out[PeriodOut.HOLDING] = 1.0 if holding else 0.0
-    out[PeriodOut.QP] = 1.0 if qp else 0.0
+    out[PeriodOut.QP] = _QP_COMPILED if qp else _QP_HOLD
+    for j in range(4):                                  # the estimate this step used (the record's z)
+        out[PeriodOut.Z1 + j] = z[j]
     return i
+
+
+PERIOD_ARRAY_KINDS: tuple[tuple, ...] = (
+    AT.F64_1_RO, AT.F64_3, AT.F64_2, AT.F64_2, AT.F64_1, AT.F64_1, AT.I64_1,       # pv, ESO ad g lc zp z kv
+    AT.F64_1, AT.F64_1, AT.F64_1, AT.F64_1,                                        # supervisor sp st hist nz
+    AT.F64_1, AT.F64_1, AT.F64_1, AT.F64_1, AT.F64_1, AT.F64_1, AT.F64_1,  # w w_zero ref_eff x0 fin cfg work
+    AT.I64_1, AT.I64_1, AT.I64_1, AT.I64_1,                                        # p_rows p_ptr a_rows a_ptr
+    AT.F64_2, AT.F64_2, AT.F64_1, AT.F64_1, AT.F64_1, AT.I32_1, AT.F64_1, AT.F64_1,  # h ag f bu bl sense xs x
+    AT.I64_1, AT.I32_1, AT.F64_1, AT.F64_1, AT.I64_1, AT.F64_1)                    # addrs res plan ist mout
+"""The arrays among :func:`eso_mpc_period`'s arguments after ``ref``, in order (its integer offsets
+and the MPC's two limits go in a float vector): the slots of :func:`eso_mpc_period_table`."""
+_SCALARS = slice(18, 26), slice(43, 45)
+"""Where the scalars sit among those arguments (n_fin .. o_srsp; mpc_du_max, mpc_u_max)."""
+
+
+@njit(cache=True)
+def eso_mpc_period_table(cs, ps, position, p1, p2, ref, tab, sc, out):
+    """:func:`eso_mpc_period` with its arrays as one :class:`array_table.ArrayTable` (``tab``, slots
+    :data:`PERIOD_ARRAY_KINDS`) and its scalars in ``sc``: a call from Python unboxes 9 arguments
+    instead of 53 (~3 us less, README, Benchmarks). The same period, bit for bit."""
+    return eso_mpc_period(
+        cs, ps, position, p1, p2, ref,
+        AT.view_f64_1(tab, 0), AT.view_f64_3(tab, 1), AT.view_f64_2(tab, 2), AT.view_f64_2(tab, 3),
+        AT.view_f64_1(tab, 4), AT.view_f64_1(tab, 5), AT.view_i64_1(tab, 6),
+        AT.view_f64_1(tab, 7), AT.view_f64_1(tab, 8), AT.view_f64_1(tab, 9), AT.view_f64_1(tab, 10),
+        AT.view_f64_1(tab, 11), AT.view_f64_1(tab, 12), AT.view_f64_1(tab, 13), AT.view_f64_1(tab, 14),
+        AT.view_f64_1(tab, 15), AT.view_f64_1(tab, 16), AT.view_f64_1(tab, 17),
+        int(sc[0]), int(sc[1]), int(sc[2]), int(sc[3]), int(sc[4]), int(sc[5]), int(sc[6]), int(sc[7]),
+        AT.view_i64_1(tab, 18), AT.view_i64_1(tab, 19), AT.view_i64_1(tab, 20), AT.view_i64_1(tab, 21),
+        AT.view_f64_2(tab, 22), AT.view_f64_2(tab, 23), AT.view_f64_1(tab, 24), AT.view_f64_1(tab, 25),
+        AT.view_f64_1(tab, 26), AT.view_i32_1(tab, 27), AT.view_f64_1(tab, 28), AT.view_f64_1(tab, 29),
+        AT.view_i64_1(tab, 30), AT.view_i32_1(tab, 31), AT.view_f64_1(tab, 32), AT.view_f64_1(tab, 33),
+        AT.view_i64_1(tab, 34), sc[8], sc[9], AT.view_f64_1(tab, 35), out)
+
+
+def pack_period_args(args: tuple) -> tuple[AT.ArrayTable, np.ndarray]:
+    """:func:`eso_mpc_period`'s arguments after ``ref`` (and before ``out``) as the table and the
+    scalar vector of :func:`eso_mpc_period_table`."""
+    ints, lims = _SCALARS
+    scalars = (*args[ints], *args[lims])
+    arrays = args[:ints.start] + args[ints.stop:lims.start] + args[lims.stop:]
+    if any(isinstance(a, np.ndarray) for a in scalars) or not all(isinstance(a, np.ndarray) for a in arrays):
+        raise TypeError("eso_mpc_period's arguments are not where PERIOD_ARRAY_KINDS puts them")
+    return AT.ArrayTable(arrays, PERIOD_ARRAY_KINDS), np.array(scalars, dtype=np.float64)
 
 
 def _ctrl_field(slot: CtrlSlot, kind: type, doc: str) -> property:
@@ -310,7 +350,6 @@ class EsoMpcController:
         self._w_zero = np.zeros(self.preview)
         self._ref_eff = np.zeros(self.preview + 1)
         self._x0 = np.zeros(3)
-        self.diagnostics = StepDiagnostics()
         self._fin = np.zeros(FIN_SIZE)
         # the ESO's time-update tables (Ad, G per stroke) and its prior, for finish_period; with a
         # delay the compensating ESO predicts itself (push_command), and these are placeholders
@@ -327,6 +366,9 @@ class EsoMpcController:
             GRID_STEP=eso.grid_step if base_eso is not None else 1.0,
             GRID_N=eso.grid.size if base_eso is not None else 1)
         self._pout = np.zeros(PeriodOut.vector_size())
+        self.diagnostics = EsoMpcDiagnostics(self._pout, mpc._out, self._cs, mpc._ist, self._w,
+                                             self.supervisor, CtrlSlot.U, CtrlSlot.DROPOUTS)
+        """The last step's record (:mod:`step_record`: read from the vectors the step writes)."""
         self._period_args: tuple | None = None
         self.compiled_period = True
         """Run each period as one compiled call where that path exists (:func:`eso_mpc_period`: no delay,
@@ -351,15 +393,18 @@ class EsoMpcController:
         self.steps = 0
         self._was_holding = False
         d = self.diagnostics
-        d.status, d.solve_time_s, d.fallbacks, d.rejected_inputs = ControllerStatus.OK, 0.0, 0, 0
-        self._no_qp(d)
+        d.set_period(ControllerStatus.OK, QpKind.NONE, False, False)
+        d.solve_time_s = d.qp_run_time_s = 0.0
         d.set_z(self.eso.z)
 
     def step(self, position: float, p1: float, p2: float, ref: np.ndarray) -> float:
         t0 = time.perf_counter()
+        if self._period_args is not None and self.compiled_period and self.mpc.qp_hook is None:
+            # the compiled path is set up (it stays so unless a qp_hook is set): checks in the call
+            return self._step_compiled(position, p1, p2, ref, t0)
         r, still = check_reference_status(ref, self.preview)
         if self.compiled_period and self._n_delay == 0 and self.mpc.compiled_ready():
-            return self._step_compiled(position, p1, p2, r, still, t0)
+            return self._step_compiled(position, p1, p2, r, t0)
         n = self.preview
         pv, sup = self.model.pv, self.supervisor
         ok = finite_measurement(position, p1, p2)
@@ -410,7 +455,7 @@ class EsoMpcController:
                 rate -= self.ts * self._force_drives.total() / self.sp.force_tau
             b = K.model_b(pv, y_est, pm1, pm2, rate)
             u_des = rate / b if b > 0.0 else 0.0
-            info = _HOLD_INFO
+            info = None
             w_seq = self._w_zero
         else:
             ref_eff = r
@@ -449,46 +494,54 @@ class EsoMpcController:
         self._record(status, info, holding, stuck, z, t0)
         return i
 
-    def _step_compiled(self, position, p1, p2, r: np.ndarray, still: bool, t0: float) -> float:
-        """:meth:`step` as one compiled call (:func:`eso_mpc_period`; no delay, DAQP set up)."""
+    def _step_compiled(self, position, p1, p2, ref, t0: float) -> float:
+        """:meth:`step` as one compiled call (:func:`eso_mpc_period`; no delay, DAQP set up). The call
+        checks that ``ref`` is finite itself; what it cannot take (not a C-contiguous 1-D float64
+        array long enough) goes through :func:`base.check_reference_status` first."""
         pos, q1, q2 = position, p1, p2
         if not finite_measurement(pos, q1, q2):
             pos = q1 = q2 = math.nan                # a dropout, whatever the caller passed
-        if not r.flags.c_contiguous:
-            r = np.ascontiguousarray(r)
-        args = self._period_args
-        if args is None:
+        r = ref
+        if (type(r) is not np.ndarray or r.dtype != np.float64 or r.ndim != 1 or not r.flags.c_contiguous
+                or r.shape[0] <= self.preview):
+            r = np.ascontiguousarray(check_reference_status(ref, self.preview)[0])
+        packed = self._period_args
+        if packed is None:
             eso, sup, mpc = self.eso, self.supervisor, self.mpc
-            args = self._period_args = (
+            table, scalars = pack_period_args((
                 self.model.pv, eso._ad, eso._g, eso._lc, eso._zp, eso.z, eso._kv, sup.settings, sup.state,
                 sup.hist, sup.noise.state, self._w, self._w_zero, self._ref_eff, self._x0, self._fin,
-                mpc._cfg, *mpc.compiled_args())
+                mpc._cfg, *mpc.compiled_args()))
+            packed = self._period_args = (table, table.table, scalars)
         out = self._pout
-        i = eso_mpc_period(self._cs, self._ps, float(pos), float(q1), float(q2), r, still, *args, out)
-        status = _STATUS_CODES[int(out[PeriodOut.STATUS])]
+        i = eso_mpc_period_table(self._cs, self._ps, float(pos), float(q1), float(q2), r, packed[1],
+                                 packed[2], out)
+        if out[PeriodOut.REF_OK] == 0.0:
+            raise ValueError("ref contains non-finite values")
         if out[PeriodOut.LOST] != 0.0:
-            return self._lost(position, self.eso.z, status, t0)
-        if out[PeriodOut.QP] != 0.0:
-            mpc = self.mpc
-            mpc.finish_compiled(time.perf_counter() - t0)
-            info = mpc.last_info
+            return self._lost(position, self.eso.z, STATUS_BY_CODE[int(out[PeriodOut.STATUS])], t0)
+        wall = time.perf_counter() - t0
+        d = self.diagnostics
+        if out[PeriodOut.QP] == _QP_COMPILED:
+            self.mpc.finish_compiled(wall)
+            d.qp_run_time_s = wall
         else:
-            info = _HOLD_INFO
-        self._record(status, info, out[PeriodOut.HOLDING] != 0.0, out[PeriodOut.STUCK] != 0.0, self.eso.z,
-                     t0)
+            d.qp_run_time_s = 0.0
+        d.solve_time_s = wall
         return float(i)
 
-    def _record(self, status: ControllerStatus, info: dict, holding: bool, stuck: bool, z: np.ndarray,
+    def _record(self, status: ControllerStatus, info: dict | None, holding: bool, stuck: bool, z: np.ndarray,
                 t0: float) -> None:
-        """The diagnostics of a step that commanded the valve (both paths; ``info``: the MPC's
-        ``last_info`` or the hold's; ``z``: the estimate the step used)."""
-        d, sup = self.diagnostics, self.supervisor
-        d.status, d.qp_status, d.iterations = status, info["qp_status"], info["iterations"]
-        d.qp_solve_time_s, d.qp_run_time_s = info["osqp_solve_time_s"], info["osqp_run_time_s"]
-        d.fallbacks, d.rejected_inputs, d.holding, d.stuck = self.mpc.fallbacks, self.dropouts, holding, stuck
-        d.u_effective_A, d.friction_ff = self.u, float(self._w[0])
-        d.hold_entries, d.slips, d.hold_force_target = sup.entries, sup.slips, sup.f_target
-        d.noise_sigma = sup.noise.sigma
+        """The diagnostics of a Python step that commanded the valve (``info``: the MPC's ``last_info``,
+        None in the hold's force law; ``z``: the estimate the step used)."""
+        d = self.diagnostics
+        if info is None:
+            d.set_period(status, QpKind.HOLD, holding, stuck)
+            d.qp_run_time_s = 0.0
+        else:
+            d.set_period(status, QpKind.STEPWISE, holding, stuck)
+            d.set_stepwise_qp(info["qp_status"], info["iterations"], info["osqp_solve_time_s"],
+                              info["osqp_run_time_s"])
         d.set_z(z)
         d.solve_time_s = time.perf_counter() - t0
 
@@ -520,14 +573,6 @@ class EsoMpcController:
                 eso.predict(K.model_b(pv, y, p1, p2, u_eff), u_eff, w)
         self.r_prev = None
 
-    @staticmethod
-    def _no_qp(d: StepDiagnostics) -> None:
-        """No QP this step (a reset, a lost measurement): the step fields as a dict without them read."""
-        d.holding = d.stuck = False
-        d.qp_status = ""
-        d.qp_solve_time_s = d.qp_run_time_s = d.u_effective_A = 0.0
-        d.iterations = 0
-
     def _lost(self, position: float, z: np.ndarray, status: str, t0: float) -> float:
         """No usable measurement for too long (or a broken estimate): close the valve."""
         self.u = 0.0
@@ -539,10 +584,9 @@ class EsoMpcController:
         self.mpc.reset()
         self._was_holding = False
         d = self.diagnostics
-        d.status = (ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
-                    else ControllerStatus.ESTIMATOR_RESET)
-        d.fallbacks, d.rejected_inputs = self.mpc.fallbacks, self.dropouts
-        self._no_qp(d)
+        d.set_period(ControllerStatus.SENSOR_LOST if status != ControllerStatus.OK
+                     else ControllerStatus.ESTIMATOR_RESET, QpKind.NONE, False, False)
+        d.qp_run_time_s = 0.0
         d.set_z(self.eso.z)
         d.solve_time_s = time.perf_counter() - t0
         return 0.0

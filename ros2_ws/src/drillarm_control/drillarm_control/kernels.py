@@ -75,26 +75,36 @@ ModelSlot = SlotLayout.define("ModelSlot", (_HEAD, _FRICTION), size=PV_SIZE, mod
 
 
 @njit(cache=True)
-def mat_mul(a, b):
+def mat_mul_into(a, b, out):
+    """out = a b (out must not alias a or b). Zero entries of ``a`` are skipped, as in the product
+    this replaced, so the sums are the same bit for bit."""
     n, m = a.shape
     p = b.shape[1]
-    out = np.zeros((n, p))
     for i in range(n):
+        for j in range(p):
+            out[i, j] = 0.0
         for k in range(m):
             aik = a[i, k]
             if aik != 0.0:
                 for j in range(p):
                     out[i, j] += aik * b[k, j]
+
+
+@njit(cache=True)
+def mat_mul(a, b):
+    out = np.empty((a.shape[0], b.shape[1]))
+    mat_mul_into(a, b, out)
     return out
 
 
 @njit(cache=True)
-def expm(m):
-    """Matrix exponential by scaling and squaring with a degree-16 Taylor series.
+def expm_into(m, e, work):
+    """e = expm(m) by scaling and squaring with a degree-16 Taylor series; ``work``: (3, n, n) scratch.
 
     After scaling, ||M / 2^s||_inf <= 0.5, so the truncation error is below
     0.5^17 / 17! ~ 2e-20 (relative): exact to double precision for the small, well-scaled
-    matrices used here (checked against scipy.linalg.expm in the tests).
+    matrices used here (checked against scipy.linalg.expm in the tests). No allocation: this runs
+    every MPC period (:func:`zoh`).
     """
     n = m.shape[0]
     nrm = 0.0
@@ -107,30 +117,129 @@ def expm(m):
     while nrm > 0.5:
         nrm *= 0.5
         s += 1
-    a = m * (0.5 ** s)
-    e = np.eye(n)
-    term = np.eye(n)
+    a, term, tmp = work[0], work[1], work[2]
+    f = 0.5 ** s
+    for i in range(n):
+        for j in range(n):
+            a[i, j] = m[i, j] * f
+            e[i, j] = 1.0 if i == j else 0.0
+            term[i, j] = e[i, j]
     for k in range(1, 17):
-        term = mat_mul(term, a) / k
-        e += term
+        mat_mul_into(term, a, tmp)
+        for i in range(n):
+            for j in range(n):
+                term[i, j] = tmp[i, j] / k
+                e[i, j] += term[i, j]
     for _ in range(s):
-        e = mat_mul(e, e)
+        mat_mul_into(e, e, tmp)
+        e[:, :] = tmp
+
+
+@njit(cache=True)
+def expm(m):
+    """Matrix exponential (:func:`expm_into` into new arrays)."""
+    n = m.shape[0]
+    e = np.empty((n, n))
+    expm_into(m, e, np.empty((3, n, n)))
     return e
 
 
 @njit(cache=True)
-def zoh(ac, bc, ts):
-    """Exact zero-order-hold discretisation: [Ad Bd; 0 I] = expm([Ac Bc; 0 0] Ts)."""
-    n = ac.shape[0]
-    m = bc.shape[1]
-    big = np.zeros((n + m, n + m))
+def _mul_aug(ea, eb, a, b, oa, ob, plus_b):
+    """[oa ob] = [ea eb; 0 I?] [a b; 0 0] blocks: oa = ea a, ob = ea b (+ eb if ``plus_b``), with the
+    zero entries of ``ea`` skipped. This is :func:`mat_mul_into` of the (n + m) square matrices with
+    the zero rows and the products by 0 and 1 left out; the sums keep their order, so the result is
+    the same bit for bit (a sum that starts at +0.0 is not changed by adding +-0.0)."""
+    n = ea.shape[1]
+    m = eb.shape[1]
     for i in range(n):
         for j in range(n):
-            big[i, j] = ac[i, j] * ts
+            oa[i, j] = 0.0
         for j in range(m):
-            big[i, n + j] = bc[i, j] * ts
-    e = expm(big)
-    return e[:n, :n].copy(), e[:n, n:].copy()
+            ob[i, j] = 0.0
+        for k in range(n):
+            eik = ea[i, k]
+            if eik != 0.0:
+                for j in range(n):
+                    oa[i, j] += eik * a[k, j]
+                for j in range(m):
+                    ob[i, j] += eik * b[k, j]
+        if plus_b:
+            for j in range(m):
+                ob[i, j] += eb[i, j]
+
+
+@njit(cache=True)
+def zoh_into(ac, bc, ts, ad, bd, work):
+    """Exact zero-order-hold discretisation: [Ad Bd; 0 I] = expm([Ac Bc; 0 0] Ts), into ``ad`` (n, n)
+    and ``bd`` (n, m); ``work``: (4, >= n, >= n + m) scratch (no allocation).
+
+    The same scaling and squaring with the degree-16 Taylor series as :func:`expm` of the augmented
+    matrix, on its blocks: the powers of [A B; 0 0] are [A^k A^(k-1) B; 0 0] and the square of
+    [E F; 0 I] is [E^2 E F + F; 0 I], so only the top n rows are computed (a third of the products).
+    Equal to ``expm`` of the augmented matrix bit for bit (test_control_units)."""
+    n = ac.shape[0]
+    m = bc.shape[1]
+    nrm = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(ac[i, j] * ts)
+        for j in range(m):
+            row += abs(bc[i, j] * ts)
+        nrm = max(nrm, row)
+    s = 0
+    while nrm > 0.5:
+        nrm *= 0.5
+        s += 1
+    f = 0.5 ** s
+    sa, sb = work[0, :n, :n], work[0, :n, n:n + m]      # the scaled matrix [Ac Bc] Ts / 2^s
+    ta, tb = work[1, :n, :n], work[1, :n, n:n + m]      # the Taylor term
+    pa, pb = work[2, :n, :n], work[2, :n, n:n + m]      # a product
+    ea, eb = work[3, :n, :n], work[3, :n, n:n + m]      # the sum
+    for i in range(n):
+        for j in range(n):
+            sa[i, j] = (ac[i, j] * ts) * f
+        for j in range(m):
+            sb[i, j] = (bc[i, j] * ts) * f
+    # k = 1: the product I [A B; 0 0] (0.0 + 1.0 x, as mat_mul_into sums it), then / 1
+    for i in range(n):
+        for j in range(n):
+            ta[i, j] = (0.0 + 1.0 * sa[i, j]) / 1
+            ea[i, j] = (1.0 if i == j else 0.0) + ta[i, j]
+        for j in range(m):
+            tb[i, j] = (0.0 + 1.0 * sb[i, j]) / 1
+            eb[i, j] = 0.0 + tb[i, j]
+    for k in range(2, 17):
+        _mul_aug(ta, tb, sa, sb, pa, pb, False)
+        for i in range(n):
+            for j in range(n):
+                ta[i, j] = pa[i, j] / k
+                ea[i, j] += ta[i, j]
+            for j in range(m):
+                tb[i, j] = pb[i, j] / k
+                eb[i, j] += tb[i, j]
+    for _ in range(s):
+        _mul_aug(ea, eb, ea, eb, pa, pb, True)
+        for i in range(n):
+            for j in range(n):
+                ea[i, j] = pa[i, j]
+            for j in range(m):
+                eb[i, j] = pb[i, j]
+    for i in range(n):
+        for j in range(n):
+            ad[i, j] = ea[i, j]
+        for j in range(m):
+            bd[i, j] = eb[i, j]
+
+
+@njit(cache=True)
+def zoh(ac, bc, ts):
+    """:func:`zoh_into` into new arrays: (Ad, Bd)."""
+    n, m = ac.shape[0], bc.shape[1]
+    ad, bd = np.empty((n, n)), np.empty((n, m))
+    zoh_into(ac, bc, ts, ad, bd, np.empty((4, n, n + m)))
+    return ad, bd
 
 
 # --- friction (SPEC 2.2), regularised: sgn(w) -> tanh(w / eps) ---------------------------
@@ -266,8 +375,9 @@ def model_f3(pv, x1, x2, x3, u, p1, p2, dist, fric_state):
 
 
 @njit(cache=True)
-def rk4_step(pv, x, u, p1, p2, dist, fric_state, ts, nsub):
-    """Nonlinear one-step prediction of [x1, x2, x3] over Ts with u, pressures and dist held."""
+def rk4_step_into(pv, x, u, p1, p2, dist, fric_state, ts, nsub, out):
+    """Nonlinear one-step prediction of [x1, x2, x3] over Ts with u, pressures and dist held, into
+    ``out`` (3,)."""
     h = ts / nsub
     x1, x2, x3 = x[0], x[1], x[2]
     for _ in range(nsub):
@@ -282,34 +392,49 @@ def rk4_step(pv, x, u, p1, p2, dist, fric_state, ts, nsub):
         x1 += h / 6.0 * (k1a + 2 * k2a + 2 * k3a + k4a)
         x2 += h / 6.0 * (k1b + 2 * k2b + 2 * k3b + k4b)
         x3 += h / 6.0 * (k1c + 2 * k2c + 2 * k3c + k4c)
-    out = np.empty(3)
     out[0], out[1], out[2] = x1, x2, x3
+
+
+@njit(cache=True)
+def rk4_step(pv, x, u, p1, p2, dist, fric_state, ts, nsub):
+    """:func:`rk4_step_into` into a new array."""
+    out = np.empty(3)
+    rk4_step_into(pv, x, u, p1, p2, dist, fric_state, ts, nsub, out)
     return out
 
 
 @njit(cache=True)
-def jacobian(pv, x, u, p1, p2, dist, fric_state):
-    """Jacobians of f = [x2, x3, f3] at (x, u): A (3x3), B (3,) by central differences.
+def jacobian_into(pv, x, u, p1, p2, dist, fric_state, a, b):
+    """Jacobians of f = [x2, x3, f3] at (x, u) into ``a`` (3x3) and ``b`` (3,), by central differences.
 
     Differences are used instead of hand derivatives so the friction-at-state variant and
     the pitch volume dependence are linearised by the same code (step 1e-6 of each scale).
     """
-    a = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            a[i, j] = 0.0
+        b[i] = 0.0
     a[0, 1] = 1.0
     a[1, 2] = 1.0
-    scales = (max(abs(x[0]), 1e-2), max(abs(x[1]), 1e-3), max(abs(x[2]), 1e-1))
+    x0, x1, x2 = x[0], x[1], x[2]
+    scales = (max(abs(x0), 1e-2), max(abs(x1), 1e-3), max(abs(x2), 1e-1))
     for j in range(3):
         h = 1e-6 * scales[j]
-        xp = x.copy()
-        xm = x.copy()
-        xp[j] += h
-        xm[j] -= h
-        fp = model_f3(pv, xp[0], xp[1], xp[2], u, p1, p2, dist, fric_state)
-        fm = model_f3(pv, xm[0], xm[1], xm[2], u, p1, p2, dist, fric_state)
+        fp = model_f3(pv, x0 + h if j == 0 else x0, x1 + h if j == 1 else x1, x2 + h if j == 2 else x2,
+                      u, p1, p2, dist, fric_state)
+        fm = model_f3(pv, x0 - h if j == 0 else x0, x1 - h if j == 1 else x1, x2 - h if j == 2 else x2,
+                      u, p1, p2, dist, fric_state)
         a[2, j] = (fp - fm) / (2 * h)
     # d(b(u) u)/du: b is piecewise constant in sgn(u), so the derivative is b at u's side.
-    b = np.zeros(3)
-    b[2] = model_b(pv, x[0], p1, p2, u)
+    b[2] = model_b(pv, x0, p1, p2, u)
+
+
+@njit(cache=True)
+def jacobian(pv, x, u, p1, p2, dist, fric_state):
+    """:func:`jacobian_into` into new arrays: (A, B)."""
+    a = np.empty((3, 3))
+    b = np.empty(3)
+    jacobian_into(pv, x, u, p1, p2, dist, fric_state, a, b)
     return a, b
 
 

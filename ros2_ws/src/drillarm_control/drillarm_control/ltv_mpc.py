@@ -173,6 +173,11 @@ def _work_offsets(np_, nc):
     return o_px, o_q, o_ax, o_l, o_u, o_yfree, o_srsp, size
 
 
+LIN_SCRATCH = 51 + 60
+"""Length of the workspace's scratch tail after ``size`` (:func:`build_qp`'s linearisation: A_c, B_c,
+[B_c G], A_d, [B_d G_d] and six 3-vectors, then the ZOH's 4 x 3 x 5 work); not part of the QP."""
+
+
 @njit(cache=True)
 def _fill_p(np_, nc, srsp, q_w, r_w, s_w, rho, px, p_rows, p_ptr, with_pattern):
     """Upper triangle of P in CSC order: values into ``px``; if ``with_pattern``, the pattern into
@@ -337,36 +342,43 @@ def build_qp(pv, cfg, x0, z4, u_prev, p1, p2, w_seq, ref, work):
     yfree = work[o_yfree:o_yfree + np_]
     srsp = work[o_srsp:o_srsp + np_]
 
+    # the linearisation's small arrays live in the workspace's scratch tail (no allocation per period)
+    scr = work[size:size + LIN_SCRATCH]
+    ac = scr[0:9].reshape((3, 3))
+    bc = scr[9:12]
+    bg = scr[12:18].reshape((3, 2))
+    ad = scr[18:27].reshape((3, 3))
+    bgd = scr[27:33].reshape((3, 2))
+    xn, de, x, xt, h, accv = scr[33:36], scr[36:39], scr[39:42], scr[42:45], scr[45:48], scr[48:51]
+    zw = scr[51:LIN_SCRATCH].reshape((4, 3, 5))
     dist0 = z4 + w_seq[0]
-    ac, bc = K.jacobian(pv, x0, u_prev, p1, p2, dist0, fric_state)
-    bg = np.zeros((3, 2))
+    K.jacobian_into(pv, x0, u_prev, p1, p2, dist0, fric_state, ac, bc)
     for i in range(3):
         bg[i, 0] = bc[i]
+        bg[i, 1] = 0.0
     bg[2, 1] = 1.0
-    ad, bgd = K.zoh(ac, bg, ts)
-    bd = bgd[:, 0].copy()
-    gd = bgd[:, 1].copy()
-    xn = K.rk4_step(pv, x0, u_prev, p1, p2, dist0, fric_state, ts, nsub)
-    de = np.empty(3)
+    K.zoh_into(ac, bg, ts, ad, bgd, zw)
+    K.rk4_step_into(pv, x0, u_prev, p1, p2, dist0, fric_state, ts, nsub, xn)
     for i in range(3):
-        acc = xn[i] - bd[i] * u_prev
+        acc = xn[i] - bgd[i, 0] * u_prev
         for j in range(3):
             acc -= ad[i, j] * x0[j]
         de[i] = acc
     # free response (u held at u_prev) and step response per mA
-    x = x0.copy()
-    xt = np.empty(3)
+    for i in range(3):
+        x[i] = x0[i]
     for i in range(np_):
         wi = w_seq[i] - w_seq[0]
         for r in range(3):
-            acc = bd[r] * u_prev + de[r] + gd[r] * wi
+            acc = bgd[r, 0] * u_prev + de[r] + bgd[r, 1] * wi
             for c in range(3):
                 acc += ad[r, c] * x[c]
             xt[r] = acc
         x[:] = xt
         yfree[i] = x[0]
-    h = bd * 1e-3
-    accv = np.zeros(3)
+    for i in range(3):
+        h[i] = bgd[i, 0] * 1e-3
+        accv[i] = 0.0
     for m in range(np_):
         accv += h
         srsp[m] = accv[0]            # position response m+1 samples after a unit (1 mA) step
@@ -505,7 +517,7 @@ class LTVMPC:
         self._pat = lay.pattern
         n, m = lay.n, lay.m
         self.n_var, self.n_con = n, m
-        self._work = np.zeros(lay.size)
+        self._work = np.zeros(lay.size + LIN_SCRATCH)
         w, lw = self._work, lay.work
         self._px, self._q, self._ax = w[lw["px"]], w[lw["q"]], w[lw["ax"]]
         self._l, self._u = w[lw["l"]], w[lw["u"]]
@@ -518,12 +530,10 @@ class LTVMPC:
         self._cfg = cfg
         self._ws = np.zeros(n)
         self.backend = make_backend(params.solver, self._pat, n, m, params)
-        self.last_info = {"qp_status": "not_solved", "fallback": None, "osqp_solve_time_s": 0.0,
-                          "osqp_run_time_s": 0.0, "osqp_wall_s": 0.0, "iterations": 0, "predicted_y1": 0.0}
-        """Diagnostics of the last solve. The 'osqp_*' keys (names kept for the controller's
-        diagnostics) hold the selected backend's own solve time and its run time: the backend's call
-        (update + solve) in the stepwise path, the whole compiled period (build, solve, plan) in the
-        compiled one; 'osqp_wall_s' is the whole period's call in both."""
+        self._info = {"qp_status": "not_solved", "fallback": None, "osqp_solve_time_s": 0.0,
+                      "osqp_run_time_s": 0.0, "osqp_wall_s": 0.0, "iterations": 0, "predicted_y1": 0.0}
+        self._info_wall: float | None = None
+        """Wall time of the last compiled period whose outcome is not yet in ``_info`` (None: it is)."""
         self.plan = np.zeros(params.Nc)
         """Last accepted plan dU in A."""
         self._ist = np.zeros(3, dtype=np.int64)
@@ -575,10 +585,23 @@ class LTVMPC:
             du = mpc_period(self.model.pv, self._cfg, x0, float(z4), float(u_prev), float(p1), float(p2),
                             w_seq, ref, *self.compiled_args())
             self.finish_compiled(time.perf_counter() - t0)
+            self._fill_compiled_info()         # a caller may hold the dict: fill it now
         else:
             du = self._solve_stepwise(x0, z4, u_prev, p1, p2, w_seq, ref)
             self._finish_info(time.perf_counter() - t0)
         return du
+
+    @property
+    def last_info(self) -> dict:
+        """Diagnostics of the last solve (one dict, refilled in place). The 'osqp_*' keys (names kept
+        for the controller's diagnostics) hold the selected backend's own solve time and its run time:
+        the backend's call (update + solve) in the stepwise path, the whole compiled period (build,
+        solve, plan) in the compiled one; 'osqp_wall_s' is the whole period's call in both. After a
+        compiled period the dict is filled from its ``out`` vector when first read, not every period
+        (:meth:`finish_compiled`)."""
+        if self._info_wall is not None:
+            self._fill_compiled_info()
+        return self._info
 
     def compiled_ready(self) -> bool:
         """True when a period can run as one compiled call (:func:`mpc_period`): the DAQP backend with
@@ -600,9 +623,13 @@ class LTVMPC:
         return self._compiled_args
 
     def finish_compiled(self, wall: float) -> None:
-        """``last_info`` after a compiled :func:`mpc_period` (here or inside the controller's compiled
-        period) that took ``wall`` seconds."""
-        out, li, be = self._out, self.last_info, self.backend
+        """A compiled :func:`mpc_period` (here or inside the controller's compiled period) took ``wall``
+        seconds: its outcome is in ``_out``, and :attr:`last_info` reads it from there when asked."""
+        self._info_wall = wall
+
+    def _fill_compiled_info(self) -> None:
+        out, li, be, wall = self._out, self._info, self.backend, self._info_wall
+        self._info_wall = None
         if out[OUT_INPUTS_OK] != 0.0:
             be.read_out(out)
             li["qp_status"], li["iterations"] = be.status, be.iterations
@@ -613,7 +640,7 @@ class LTVMPC:
         self._finish_info(wall)
 
     def _finish_info(self, wall: float) -> None:
-        li, out = self.last_info, self._out
+        li, out = self._info, self._out
         li["fallback"] = FALLBACKS[int(out[OUT_FALLBACK])]
         li["osqp_wall_s"] = wall
         li["predicted_y1"] = float(out[OUT_PREDICTED_Y1])
@@ -642,7 +669,8 @@ class LTVMPC:
             status, qp_time, qp_run, iters = be.status, be.solve_time_s, be.run_time_s, be.iterations
         du = apply_plan(self.plan, self._ist, solved, be.x, float(u_prev), pr.du_max, pr.u_max, self._work,
                         self._o_yfree, self._o_srsp, self._out)
-        li = self.last_info
+        self._info_wall = None
+        li = self._info
         li["qp_status"], li["iterations"] = status, iters
         li["osqp_solve_time_s"], li["osqp_run_time_s"] = qp_time, qp_run
         return du
