@@ -94,3 +94,53 @@ def test_process_exits_are_not_swallowed(exc_type):
     link.subscribe(_Node("ctrl"), "/s", stop)
     with pytest.raises(exc_type):
         link.publish(_Node("plant"), "/s", None)
+
+
+def test_a_batch_delivers_every_axis_before_any_deferred_publish():
+    """The plant hands both axes' samples over inside one batch; the controller's DDS copies (defer)
+    wait for the batch's end, so the second axis's command does not wait for the first's publishes."""
+    link = LocalLink()
+    plant, ctrl = _Node("plant"), _Node("ctrl")
+    order: list[str] = []
+
+    def on_sample(axis):
+        def handle(_m):
+            order.append(f"step {axis}")
+            link.publish(ctrl, f"/{axis}/cmd", axis)                   # the command in-process at once
+            link.defer(ctrl, lambda: order.append(f"dds {axis}"))     # its DDS copy later
+        return handle
+
+    for axis in ("slew", "pitch"):
+        link.subscribe(ctrl, f"/{axis}/s", on_sample(axis))
+        link.subscribe(plant, f"/{axis}/cmd", lambda m: order.append(f"cmd {m}"))
+    with link.batch():
+        for axis in ("slew", "pitch"):
+            link.publish(plant, f"/{axis}/s", None)
+        with link.batch():               # nested: the outermost end runs the deferred calls
+            pass
+        assert order == ["step slew", "cmd slew", "step pitch", "cmd pitch"]
+    assert order[4:] == ["dds slew", "dds pitch"]
+    link.defer(ctrl, lambda: order.append("now"))   # no batch open: runs at once
+    assert order[-1] == "now"
+
+
+def test_a_deferred_publish_that_raises_takes_only_its_node_out():
+    link = LocalLink()
+    bad, good = _Node("bad"), _Node("good")
+    ran = []
+
+    def boom():
+        raise RuntimeError("publish failed")
+
+    with link.batch():
+        link.defer(bad, boom)
+        link.defer(bad, lambda: ran.append("bad again"))    # its node is out by then: not run
+        link.defer(good, lambda: ran.append("good"))
+    assert ran == ["good"]
+    exc = link.next_failure()
+    assert isinstance(exc, RuntimeError) and getattr(exc, NODE_ATTR) is bad
+    assert link.next_failure() is None
+    link.publish(bad, "/s", 1)                      # and what it publishes is not delivered
+    with link.batch():
+        link.defer(bad, lambda: ran.append("later"))
+    assert ran == ["good"]

@@ -773,15 +773,15 @@ class ControllerNode(Node):
         m = self.msg_cmd[a]
         m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
         m.effort[0] = u
-        if self._link is not None:  # the plant in this process first (SPEC 8.3)
-            self._link.publish(self, self._cmd_topic[a], m)
-        self.pub_cmd[a].publish(m)
+        link = self._link
+        if link is not None:  # the plant in this process first (SPEC 8.3)
+            link.publish(self, self._cmd_topic[a], m)
+        r = e = None
         if ref is not None:   # (none before the first good sample: no reference yet)
             r = self.msg_ref[a]
             r.header.stamp.sec, r.header.stamp.nanosec = sec, nsec
             r.position[0] = float(ref[0])
             r.velocity[0] = vel
-            self.pub_ref[a].publish(r)
         d = ax.sup.last_diag
         z = d.z if d is not None and d.has_z and ax.sup.fault is None else None
         if z is not None and len(z) == 4:
@@ -789,6 +789,18 @@ class ControllerNode(Node):
             e.header.stamp.sec, e.header.stamp.nanosec = sec, nsec
             ep = e.position
             ep[0], ep[1], ep[2], ep[3] = z
+        if link is None:
+            self._publish_copies(a, m, r, e)
+        else:  # after the plant's other axes got their samples (local_link, batches)
+            link.defer(self, lambda: self._publish_copies(a, m, r, e))
+
+    def _publish_copies(self, a: str, m, r, e) -> None:
+        """The DDS publishes of one period of ``a``: the command, the reference and the estimate
+        (None: not this period)."""
+        self.pub_cmd[a].publish(m)
+        if r is not None:
+            self.pub_ref[a].publish(r)
+        if e is not None:
             self.pub_est[a].publish(e)
 
     def _tick(self) -> None:

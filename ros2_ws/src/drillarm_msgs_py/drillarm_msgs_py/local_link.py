@@ -21,6 +21,12 @@ through the executor was tried first: rclpy 7.1's EventsExecutor has no guard co
 and resetting a cancelled zero-period timer there made every other timer of the process fire
 on each reset.)
 
+A sample set goes out as one *batch* (``batch()``): the plant hands every axis's samples over first
+and publishes them over DDS after; what a handler's node sends over DDS meanwhile (``defer``: the
+controller's valve_current, reference and estimate copies) waits until the batch's last in-process
+delivery. So the second axis's command does not wait for the first axis's DDS publishes (~15 us
+each, SPEC 8.3), only for its control step.
+
 The link is process-wide (one per composed process) and off unless ``enable()`` was called
 (``compose`` does, when it composes a plant and a controller). Nodes that run alone never
 see it. Plain Python, no rclpy.
@@ -52,6 +58,8 @@ class LocalLink:
     failures: list[BaseException] = field(default_factory=list)
     """Exceptions of handlers not yet reported (each names its node in ``NODE_ATTR``)."""
     _dead: set[int] = field(default_factory=set)
+    _open: int = 0
+    _deferred: list[tuple[object, Callable[[], None]]] = field(default_factory=list)
 
     # --- registration ------------------------------------------------------------------------
     def subscribe(self, node, topic: str, call: Callable[[object], None]) -> None:
@@ -93,9 +101,56 @@ class LocalLink:
                 continue
             self.delivered += 1
 
+    def defer(self, node, call: Callable[[], None]) -> None:
+        """Run ``call()`` (a DDS publish of ``node``'s) when the open batch ends, or now when none is
+        open. A call that raises is reported as ``node``'s failure, as a handler's is; a node that
+        failed sends nothing more."""
+        if id(node) in self._dead:
+            return
+        if self._open:
+            self._deferred.append((node, call))
+        else:
+            call()
+
+    def batch(self) -> _Batch:
+        """``with link.batch():`` the in-process deliveries inside it go first; the ``defer``-ed calls
+        run, in order, when the outermost batch ends."""
+        return _Batch(self)
+
+    def _end_batch(self) -> None:
+        self._open -= 1
+        if self._open:
+            return
+        while self._deferred:
+            node, call = self._deferred.pop(0)
+            if id(node) in self._dead:
+                continue
+            try:
+                call()
+            except Exception as exc:  # noqa: BLE001 - that node's publish failed, not the batch's owner
+                setattr(exc, NODE_ATTR, node)
+                self.failures.append(exc)
+                self.drop_node(node)
+
     def next_failure(self) -> BaseException | None:
         """The oldest handler exception not yet reported (and forget it), or None."""
         return self.failures.pop(0) if self.failures else None
+
+
+class _Batch:
+    """Context of :meth:`LocalLink.batch`."""
+
+    __slots__ = ("_link",)
+
+    def __init__(self, link: LocalLink):
+        self._link = link
+
+    def __enter__(self) -> LocalLink:
+        self._link._open += 1
+        return self._link
+
+    def __exit__(self, *exc) -> None:
+        self._link._end_batch()
 
 
 _LINK: LocalLink | None = None

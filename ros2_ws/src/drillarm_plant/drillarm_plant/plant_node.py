@@ -322,25 +322,44 @@ class PlantNode(Node):
         meas = p.measure()  # every period, published or not: the sensor model's stream stays the same
         truth = p.truth()
         sil = self._silence
-        for a in self.axes:
-            silent = sil is not None and a == sil[0] and sil[1] <= p.t_ns < sil[2]
-            if silent:
-                self.stats[a].silenced += 1
+        silent = {a: sil is not None and a == sil[0] and sil[1] <= p.t_ns < sil[2] for a in self.axes}
+        link = self._link
+        if link is None:
+            self._publish_axes(meas, truth, silent, sensors, sec, nsec)
+            return
+        # composed with the controller: every axis's samples in-process first, so the second axis's
+        # command does not wait for the first one's DDS publishes; then all of them over DDS (SPEC 8.3)
+        with link.batch():
             if sensors:
-                m = meas[a]
-                s = self.msg_sensor[a]
-                s.header.stamp.sec, s.header.stamp.nanosec = sec, nsec
-                s.position[0] = m.position
-                pr = self.msg_pressure[a]
-                pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
-                pr.position[0] = m.p1
-                pr.position[1] = m.p2
-                link = self._link
-                if link is not None:  # the in-process controller first: its answer does not wait for DDS
-                    if not silent:
+                for a in self.axes:
+                    s, pr = self._fill_samples(a, meas[a], sec, nsec)
+                    if not silent[a]:
                         link.publish(self, self._link_topic[(a, "sensor")], s)
                     link.publish(self, self._link_topic[(a, "pressure")], pr)
-                if not silent:
+        self._publish_axes(meas, truth, silent, sensors, sec, nsec, filled=True)
+
+    def _fill_samples(self, a: str, m, sec: int, nsec: int):
+        """The sensor and pressure messages of ``a`` for the stamp (sec, nsec), filled in place."""
+        s = self.msg_sensor[a]
+        s.header.stamp.sec, s.header.stamp.nanosec = sec, nsec
+        s.position[0] = m.position
+        pr = self.msg_pressure[a]
+        pr.header.stamp.sec, pr.header.stamp.nanosec = sec, nsec
+        pr.position[0] = m.p1
+        pr.position[1] = m.p2
+        return s, pr
+
+    def _publish_axes(self, meas, truth, silent: dict[str, bool], sensors: bool, sec: int, nsec: int,
+                      filled: bool = False) -> None:
+        """The DDS publishes of a sample set: sensor and pressure (with ``sensors``; ``filled``: the
+        messages are filled already) and ground truth, per axis."""
+        for a in self.axes:
+            if silent[a]:
+                self.stats[a].silenced += 1
+            if sensors:
+                s, pr = ((self.msg_sensor[a], self.msg_pressure[a]) if filled
+                         else self._fill_samples(a, meas[a], sec, nsec))
+                if not silent[a]:
                     self.pub_sensor[a].publish(s)
                 self.pub_pressure[a].publish(pr)
             g = self.msg_truth[a]
