@@ -150,21 +150,11 @@ def _mul_aug(ea, eb, a, b, oa, ob, plus_b):
     zero entries of ``ea`` skipped. This is :func:`mat_mul_into` of the (n + m) square matrices with
     the zero rows and the products by 0 and 1 left out; the sums keep their order, so the result is
     the same bit for bit (a sum that starts at +0.0 is not changed by adding +-0.0)."""
-    n = ea.shape[1]
-    m = eb.shape[1]
-    for i in range(n):
-        for j in range(n):
-            oa[i, j] = 0.0
-        for j in range(m):
-            ob[i, j] = 0.0
-        for k in range(n):
-            eik = ea[i, k]
-            if eik != 0.0:
-                for j in range(n):
-                    oa[i, j] += eik * a[k, j]
-                for j in range(m):
-                    ob[i, j] += eik * b[k, j]
-        if plus_b:
+    mat_mul_into(ea, a, oa)
+    mat_mul_into(ea, b, ob)
+    if plus_b:
+        n, m = eb.shape
+        for i in range(n):
             for j in range(m):
                 ob[i, j] += eb[i, j]
 
