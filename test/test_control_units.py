@@ -123,6 +123,26 @@ def test_block_zoh_equals_expm_of_the_augmented_matrix_bit_for_bit():
 
 
 # --- ESO (SPEC 4.1) ---------------------------------------------------------------------------
+def test_eso_tables_are_shared_by_their_inputs_and_owned_by_each_eso():
+    """The observer tables are cached by what they are computed from (a PSO run builds the same
+    pitch ESO every evaluation): a cached build equals a fresh one exactly, every ESO owns writeable
+    copies, and a different bandwidth gives different tables."""
+    from drillarm_control import eso as eso_mod
+    model = build_model("pitch")
+    eso_mod._TABLES.clear()
+    fresh = ModelESO(model, 100.0, TS)
+    cached = ModelESO(model, 100.0, TS)
+    assert len(eso_mod._TABLES) == 1
+    for name in ("_ad", "_g", "_lp", "_lc"):
+        a, b = getattr(fresh, name), getattr(cached, name)
+        assert np.array_equal(a, b) and a is not b and not np.shares_memory(a, b)
+        assert a.flags.writeable and b.flags.writeable
+    other = ModelESO(model, 150.0, TS)
+    assert len(eso_mod._TABLES) == 2 and not np.array_equal(other._lc, fresh._lc)
+    fresh._lc[0, 0] += 1.0                      # one ESO's arrays are not another's
+    assert not np.array_equal(fresh._lc, ModelESO(model, 100.0, TS)._lc)
+
+
 @pytest.mark.parametrize("axis", ["slew", "pitch"])
 @pytest.mark.parametrize("w0", [30.0, 100.0, 400.0])
 def test_eso_discrete_error_poles_at_exp_minus_w0_ts(axis, w0):

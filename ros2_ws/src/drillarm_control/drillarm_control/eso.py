@@ -109,6 +109,30 @@ def grid_index(y, grid0, grid_step, grid_n):
     return min(max(k, 0), grid_n - 1)
 
 
+_TABLES: dict[tuple, tuple[np.ndarray, ...]] = {}
+"""Observer tables by their inputs (a1 per grid cell, a2, w0, Ts): a PSO run builds the same pitch
+ESO for every evaluation, and its 181 cells cost ~10-600 us of scipy expm each (README, Benchmarks)."""
+_TABLES_MAX = 32
+
+
+def _observer_tables(a1: tuple[float, ...], a2: float, pole: float, ts: float, c: np.ndarray,
+                     scale: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(Ad, G, Lp, Lc) per grid cell: the exact ZOH of the extended model and the Ackermann gains with
+    every pole at ``pole`` (SPEC 4.1). The arrays are read-only: callers copy them."""
+    m = len(a1)
+    ad_t, g_t, lp_t, lc_t = np.zeros((m, 4, 4)), np.zeros((m, 4)), np.zeros((m, 4)), np.zeros((m, 4))
+    e3 = np.array([[0.0], [0.0], [1.0], [0.0]])
+    poles = np.full(4, pole)
+    for k in range(m):
+        ad, g = zoh_scipy(_extended(a1[k], a2), e3, ts)
+        lp = ackermann_observer(ad, c, poles, scale)
+        ad_t[k], g_t[k], lp_t[k] = ad, g[:, 0], lp
+        lc_t[k] = np.linalg.solve(ad, lp)
+    for t in (ad_t, g_t, lp_t, lc_t):
+        t.flags.writeable = False
+    return ad_t, g_t, lp_t, lc_t
+
+
 class ModelESO:
     """Model-assisted discrete ESO with poles of the discretised error dynamics at exp(-w0 Ts)."""
 
@@ -132,18 +156,16 @@ class ModelESO:
             self.grid = np.array([0.5 * (model.y_min + model.y_max)])
         self.grid_step = float(self.grid[1] - self.grid[0]) if self.grid.size > 1 else 1.0
         self._grid0 = float(self.grid[0])
-        m = self.grid.size
-        self._ad = np.zeros((m, 4, 4))
-        self._g = np.zeros((m, 4))
-        self._lp = np.zeros((m, 4))
-        self._lc = np.zeros((m, 4))
-        e3 = np.array([[0.0], [0.0], [1.0], [0.0]])
-        poles = np.full(4, self.pole)
-        for k, y in enumerate(self.grid):
-            ad, g = zoh_scipy(_extended(model.a1(y), model.a2()), e3, ts)
-            lp = ackermann_observer(ad, c, poles, scale)
-            self._ad[k], self._g[k], self._lp[k] = ad, g[:, 0], lp
-            self._lc[k] = np.linalg.solve(ad, lp)
+        a1 = tuple(float(model.a1(y)) for y in self.grid)
+        key = (a1, float(model.a2()), self.w0, self.ts)
+        tables = _TABLES.get(key)
+        if tables is None:
+            tables = _observer_tables(a1, key[1], self.pole, ts, c, scale)
+            if len(_TABLES) >= _TABLES_MAX:
+                _TABLES.pop(next(iter(_TABLES)))
+            _TABLES[key] = tables
+        # copies: each ESO owns its arrays (the compiled period takes them by address)
+        self._ad, self._g, self._lp, self._lc = (t.copy() for t in tables)
         self.z = np.zeros(4)
         """Corrected estimate at t_k: [position, velocity, acceleration, disturbance]."""
         self._zp = np.zeros(4)
