@@ -47,6 +47,17 @@ def test_currents_are_clamped_and_counted():
     assert plant.truth()["slew"]["applied_current"] == 0.019
 
 
+def test_an_axis_reset_after_construction_is_what_the_plant_steps_and_measures():
+    # Plant gathers each axis's state vector once (its hot path); a reset must act on that vector.
+    plant = Plant(P, "paper_pitch")                      # ideal sensors: measured = true
+    start = plant.truth()["pitch"]["position"]
+    plant.axis("pitch").reset(start + 0.03, plant._actuator_load("pitch", 0))
+    plant.step({"pitch": 0.0})
+    # at rest in equilibrium with the valve closed and stuck by friction, the piston stays put
+    assert plant.truth()["pitch"]["position"] == pytest.approx(start + 0.03, abs=1e-9)
+    assert plant.measure()["pitch"].position == plant.truth()["pitch"]["position"]
+
+
 @pytest.mark.parametrize("currents", [
     {"slew": math.nan, "pitch": 0.0}, {"slew": 0.0, "pitch": math.inf}, {"slew": 0.0},
     {"slew": 0.0, "pitch": 0.0, "yaw": 0.0}, {"slew": "fast", "pitch": 0.0}, {"slew": 0.03, "pitch": None},

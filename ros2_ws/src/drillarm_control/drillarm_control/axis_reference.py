@@ -261,5 +261,7 @@ class ReferenceSet:
             ref.set_enabled(enabled, t_ns)
 
     def take_refusals(self) -> list[tuple[tuple[str, ...], str]]:
+        if not self._refusals:      # the common case, every control period: no new list
+            return []
         out, self._refusals = self._refusals, []
         return out

@@ -107,7 +107,7 @@ class HydraulicAxis:
             raise ValueError(f"{self.name}: initial position {position!r} outside the stops "
                              f"[{lo / self.scale:.6g}, {hi / self.scale:.6g}]")
         p1, p2 = self.equilibrium_pressures(load)
-        self.state = K.new_state(x0, p1, p2)
+        self.state[:] = K.new_state(x0, p1, p2)   # in place: Plant keeps a reference to the vector
 
     # --- run ----------------------------------------------------------------------------
     def advance(self, current: float, load0: float, load1: float) -> None:

@@ -20,6 +20,7 @@ from drillarm_description.params import PlantParams
 from drillarm_msgs_py.topics import AXES
 
 from ._kernels import PlantSlot
+from ._kernels import advance as _advance
 from .actuator import HydraulicAxis
 from .pitch_axis import PitchAxis
 from .scenarios import Scenario, load_scenario
@@ -27,6 +28,7 @@ from .sensors import AxisSensor, Measurement, SensorParams
 from .slew_axis import SlewAxis
 
 _AXIS_CLASSES = {"slew": SlewAxis, "pitch": PitchAxis}
+_new_tuple = tuple.__new__
 
 
 class Plant:
@@ -76,6 +78,13 @@ class Plant:
             ax.reset(sc.initial, self._load_table[name][0])
             self._axis[name] = ax
             self._sensor[name] = AxisSensor(name, self.sensor_params, self.seed)
+        # What step() and _sample() touch per axis, gathered once (the offline loop's hot path):
+        # the kernel's state and parameter vectors, sub-steps and length, the load table, the
+        # output scale, and the sensor (None when it is ideal: the measurement is the truth).
+        self._run = tuple((name, ax.state, ax.prm, ax.substeps, ax.h, self._load_table[name], ax.scale,
+                           None if self._sensor[name].ideal else self._sensor[name])
+                          for name, ax in self._axis.items())
+        self._axis_set = frozenset(self.axes)
         self.clamp_count: dict[str, int] = {a: 0 for a in self.axes}
         """Number of commands clamped to +-u_max so far, per axis."""
         self.applied_current: dict[str, float] = {a: 0.0 for a in self.axes}
@@ -117,14 +126,16 @@ class Plant:
     def truth(self) -> dict[str, dict[str, float]]:
         """True state per axis, keys = drillarm_msgs_py.types.GROUND_TRUTH_FIELDS."""
         out = {}
-        for name, ax in self._axis.items():
+        k = self.k
+        for name, state, _, _, _, _, scale, _ in self._run:
+            x, v, p1, p2, _ = state.tolist()
             out[name] = {
-                "position": ax.position,
-                "velocity": ax.velocity,
+                "position": x / scale,
+                "velocity": v / scale,
                 "applied_current": self.applied_current[name],
-                "external_load": self.external_load(name),
-                "p1": ax.p1,
-                "p2": ax.p2,
+                "external_load": self._external_load(name, k),
+                "p1": p1,
+                "p2": p2,
             }
         return out
 
@@ -134,36 +145,48 @@ class Plant:
         Every axis of the plant must be given a finite current; otherwise ValueError and
         nothing changes.
         """
-        if set(currents) != set(self.axes):
+        if currents.keys() != self._axis_set:
             raise ValueError(f"step() needs a current for exactly the axes {self.axes}, "
                              f"got {sorted(currents)}")
         u_max = self.params.valve.u_max
         applied = {}
-        clamped = []
+        clamped = None
         for name in self.axes:
             u = currents[name]
-            try:
-                u = float(u)
-            except (TypeError, ValueError):
-                raise ValueError(f"{name}: valve current must be a number, got {u!r}") from None
+            if type(u) is not float:
+                try:
+                    u = float(u)
+                except (TypeError, ValueError):
+                    raise ValueError(f"{name}: valve current must be a number, got {u!r}") from None
             if not math.isfinite(u):
                 raise ValueError(f"{name}: valve current must be finite, got {u!r}")
             if u > u_max or u < -u_max:
-                clamped.append(name)
+                clamped = [name] if clamped is None else clamped + [name]
                 u = u_max if u > 0 else -u_max
             applied[name] = u
-        for name in clamped:
-            self.clamp_count[name] += 1
+        if clamped is not None:
+            for name in clamped:
+                self.clamp_count[name] += 1
         k = self.k
-        for name, ax in self._axis.items():
-            ax.advance(applied[name], self._actuator_load(name, k), self._actuator_load(name, k + 1))
+        advance = _advance
+        for name, state, prm, substeps, h, tab, _, _ in self._run:
+            if k + 1 < len(tab):
+                load0, load1 = tab[k], tab[k + 1]
+            else:
+                load0, load1 = self._actuator_load(name, k), self._actuator_load(name, k + 1)
+            advance(state, prm, applied[name], load0, load1, substeps, h)
         self.applied_current = applied
         self.k = k + 1
         self._sample()
 
     def _sample(self) -> None:
-        self._meas = {name: self._sensor[name].sample(ax.position, ax.p1, ax.p2)
-                      for name, ax in self._axis.items()}
+        meas = {}
+        for name, state, _, _, _, _, scale, sensor in self._run:
+            x, _, p1, p2, _ = state.tolist()
+            # Measurement(x / scale, p1, p2) without the named tuple's Python-level __new__ (hot path)
+            meas[name] = (_new_tuple(Measurement, (x / scale, p1, p2, True)) if sensor is None
+                          else sensor.sample(x / scale, p1, p2))
+        self._meas = meas
 
     def axis(self, name: str) -> HydraulicAxis:
         """The axis model (state, parameter vector) for analysis and tests."""

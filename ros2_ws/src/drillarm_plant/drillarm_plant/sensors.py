@@ -22,6 +22,7 @@ import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import NamedTuple
 
 import numpy as np
 from drillarm_msgs_py import schema
@@ -32,9 +33,12 @@ DROPOUT_MODES = ("hold", "invalid")
 _BLOCK = 1024
 
 
-@dataclass(frozen=True, slots=True)
-class Measurement:
-    """What the sensors report at t_k for one axis."""
+class Measurement(NamedTuple):
+    """What the sensors report at t_k for one axis.
+
+    A named tuple rather than a frozen dataclass: one is made per axis and period on the
+    offline loop's hot path, and a frozen dataclass is several times slower to construct
+    (figures: README, "The offline loop")."""
 
     position: float
     """Measured position: gear angle in rad (slew) or stroke in m (pitch)."""
@@ -127,6 +131,11 @@ class AxisSensor:
         self._unif: list[float] = []
         self._line: deque[Measurement] = deque(maxlen=params.delay_periods + 1)
         self._last: Measurement | None = None
+
+    @property
+    def ideal(self) -> bool:
+        """True if every non-ideality is off: ``sample`` returns the true values as they are."""
+        return self._ideal
 
     def _draw(self) -> tuple[float, float, float, float]:
         # Fixed number of variates per sample, drawn in blocks (cheap, same stream every run).

@@ -25,7 +25,8 @@ OFFLINE_OPTIONS = TrajectoryOptions(allow_steps=True, max_age_s=math.inf)
 """A simulation may step its reference (the step tests); controller_node needs trajectory.allow_steps."""
 
 RecordHook = Callable[[int, dict, dict, dict], bool | None]
-"""record(k, meas, refs, currents) after the controllers stepped, before the plant: True stops the run."""
+"""record(k, meas, refs, currents) after the controllers stepped, before the plant: True stops the run.
+``refs`` (axis -> preview window) and ``currents`` are the same dicts every period: copy what you keep."""
 
 
 def scenario_trajectory(axis: str, axis_scenario) -> AxisTrajectory:
@@ -61,22 +62,24 @@ class ClosedLoop:
     def run(self, n: int, record: RecordHook | None = None,
             after: Callable[[int], None] | None = None) -> int:
         """Run steps ``k .. k + n - 1``; returns the steps done (fewer when ``record`` stopped the run)."""
-        plant, refs, ctrls, currents = self.plant, self.refs, self.ctrls, self.currents
+        plant, refs, currents = self.plant, self.refs, self.currents
         period_ns = plant.period_ns
+        begin_step, take_refusals, measure = refs.begin_step, refs.take_refusals, plant.measure
+        # per axis, what a period calls (bound once: the loop runs ~10^5 periods per PSO evaluation)
+        calls = tuple((a, refs[a].window, self.ctrls[a].step) for a in self.axes)
+        windows = {}
         done = 0
         for _ in range(n):
             k = self.k
             t_ns = k * period_ns
-            meas = plant.measure()
-            windows = {}
-            for a in self.axes:
+            meas = measure()
+            for a, window, step in calls:
                 m = meas[a]
-                refs.begin_step(a, t_ns, m.position)
-                ref = refs[a].window(k)
-                windows[a] = ref
-                currents[a] = ctrls[a].step(m.position, m.p1, m.p2, ref)
+                begin_step(a, t_ns, m.position)
+                ref = windows[a] = window(k)
+                currents[a] = step(m.position, m.p1, m.p2, ref)
             stop = record is not None and record(k, meas, windows, currents)
-            refused = refs.take_refusals()
+            refused = take_refusals()
             if refused:   # the scenario's reference is not one the controller node would accept
                 raise ValueError(f"scenario {plant.scenario.name}: {refused[0][1]}")
             if stop:

@@ -310,10 +310,10 @@ def run_axis(axis: str, scenario, config: ControllerConfig, plant_params=None, p
 
     def record(k, meas, refs, currents) -> bool:
         nonlocal why
-        y[k] = ax.position
-        r[k] = refs[axis][0]
+        yk = y[k] = ax.position
+        rk = r[k] = float(refs[axis][0])     # Python floats: numpy scalar arithmetic is slower
         uk = u[k] = currents[axis]
-        if not (abs(r[k] - y[k]) <= max_error and math.isfinite(uk)):
+        if not (abs(rk - yk) <= max_error and math.isfinite(uk)):
             why = "diverged"
         elif bound_fn is not None and k % check_every == check_every - 1 and bound_fn(k, t, r, y, u):
             why = "bound"

@@ -153,41 +153,41 @@ def simulate(scenario, config, plant_params=None, *, period_s: float = 0.001, se
         ctrls[a] = controllers[a] if controllers is not None else make_controller(
             a, cfg, plant_params=plant_params, period_s=ts)
     loop = ClosedLoop(plant, ctrls)
-    rec = {a: {k: np.zeros(n) for k in ("r", "y", "y_meas", "u", "u_applied", "load", "p1", "p2", "v",
-                                       "st", "ost")} for a in run_axes}
+    # One row of Python floats per period and axis, made into columns after the run: one list
+    # append per sample is much cheaper than a numpy scalar store per field (hot path).
+    cols = ("r", "y", "y_meas", "u", "load", "p1", "p2", "v", "st", "ost")
+    rows = {a: [] for a in run_axes}
     zrec = {a: np.full((n, 4), np.nan) for a in run_axes}
     hold = {a: np.zeros(n, dtype=bool) for a in run_axes}
+    u_applied = {a: np.zeros(n) for a in run_axes}
     unstable = dict.fromkeys(run_axes, False)
+    per_axis = tuple((a, ctrls[a], rows[a].append, zrec[a], hold[a]) for a in run_axes)
 
     def record(k, meas, refs, currents):
         truth = plant.truth()
-        for a in run_axes:
-            d = ctrls[a].diagnostics
+        for a, c, append, za, ha in per_axis:
+            d = c.diagnostics
             tr = truth[a]
-            ra = rec[a]
-            ra["r"][k] = refs[a][0]
-            ra["y"][k] = tr["position"]
-            ra["v"][k] = tr["velocity"]
-            ra["y_meas"][k] = meas[a].position
-            ra["u"][k] = currents[a]
-            ra["load"][k] = tr["external_load"]
-            ra["p1"][k] = tr["p1"]
-            ra["p2"][k] = tr["p2"]
-            ra["st"][k] = d.solve_time_s
-            ra["ost"][k] = d.qp_solve_time_s
+            append((float(refs[a][0]), tr["position"], meas[a].position, currents[a], tr["external_load"],
+                    tr["p1"], tr["p2"], tr["velocity"], d.solve_time_s, d.qp_solve_time_s))
             if d.has_z:
-                zrec[a][k] = d.z
-            hold[a][k] = d.holding
+                za[k] = d.z
+            ha[k] = d.holding
             if d.status == ControllerStatus.UNSTABLE:
                 unstable[a] = True
 
     def after(k):
         for a in run_axes:
-            rec[a]["u_applied"][k] = plant.applied_current[a]
+            u_applied[a][k] = plant.applied_current[a]
 
     t_wall = time.perf_counter()
     loop.run(n, record, after)
     wall = time.perf_counter() - t_wall
+    rec = {}
+    for a in run_axes:
+        table = np.array(rows[a], dtype=float).reshape(-1, len(cols))
+        rec[a] = {c: np.ascontiguousarray(table[:, i]) for i, c in enumerate(cols)}
+        rec[a]["u_applied"] = u_applied[a]
     t = (np.arange(n, dtype=np.int64) * period_ns) * 1e-9
     out = {}
     u_max = plant.nominal_params.valve.u_max
