@@ -134,6 +134,10 @@ PeriodSetting = SlotLayout.define("PeriodSetting", [(0, (
 ))], module=__name__, summary="Settings of :func:`eso_mpc_period`.")
 
 _QP_HOLD, _QP_COMPILED = float(QpKind.HOLD), float(QpKind.COMPILED)
+# The slots _step_compiled reads every period, as plain ints (indexing an array by an enum member
+# goes through __index__ and is several times slower than by an int).
+_OUT_REF_OK, _OUT_LOST, _OUT_QP = int(PeriodOut.REF_OK), int(PeriodOut.LOST), int(PeriodOut.QP)
+_F64 = np.dtype(np.float64)
 """PeriodOut QP codes the compiled period writes (numba takes them as constants)."""
 
 
@@ -502,8 +506,9 @@ class EsoMpcController:
         if not finite_measurement(pos, q1, q2):
             pos = q1 = q2 = math.nan                # a dropout, whatever the caller passed
         r = ref
-        if (type(r) is not np.ndarray or r.dtype != np.float64 or r.ndim != 1 or not r.flags.c_contiguous
-                or r.shape[0] <= self.preview):
+        # ``dtype is`` first: the common case (numpy's own float64 dtype object) without a comparison
+        if (type(r) is not np.ndarray or (r.dtype is not _F64 and r.dtype != _F64) or r.ndim != 1
+                or not r.flags.c_contiguous or r.shape[0] <= self.preview):
             r = np.ascontiguousarray(check_reference_status(ref, self.preview)[0])
         packed = self._period_args
         if packed is None:
@@ -516,13 +521,13 @@ class EsoMpcController:
         out = self._pout
         i = eso_mpc_period_table(self._cs, self._ps, float(pos), float(q1), float(q2), r, packed[1],
                                  packed[2], out)
-        if out[PeriodOut.REF_OK] == 0.0:
+        if out[_OUT_REF_OK] == 0.0:
             raise ValueError("ref contains non-finite values")
-        if out[PeriodOut.LOST] != 0.0:
+        if out[_OUT_LOST] != 0.0:
             return self._lost(position, self.eso.z, STATUS_BY_CODE[int(out[PeriodOut.STATUS])], t0)
         wall = time.perf_counter() - t0
         d = self.diagnostics
-        if out[PeriodOut.QP] == _QP_COMPILED:
+        if out[_OUT_QP] == _QP_COMPILED:
             self.mpc.finish_compiled(wall)
             d.qp_run_time_s = wall
         else:
