@@ -134,11 +134,11 @@ PeriodSetting = SlotLayout.define("PeriodSetting", [(0, (
 ))], module=__name__, summary="Settings of :func:`eso_mpc_period`.")
 
 _QP_HOLD, _QP_COMPILED = float(QpKind.HOLD), float(QpKind.COMPILED)
+"""PeriodOut QP codes the compiled period writes (numba takes them as constants)."""
 # The slots _step_compiled reads every period, as plain ints (indexing an array by an enum member
 # goes through __index__ and is several times slower than by an int).
 _OUT_REF_OK, _OUT_LOST, _OUT_QP = int(PeriodOut.REF_OK), int(PeriodOut.LOST), int(PeriodOut.QP)
 _F64 = np.dtype(np.float64)
-"""PeriodOut QP codes the compiled period writes (numba takes them as constants)."""
 
 
 @njit(cache=True)
