@@ -114,6 +114,12 @@ class HydraulicAxis:
         """One control period with the (clamped) ``current`` held; actuator loads at its ends."""
         K.advance(self.state, self.prm, current, load0, load1, self.substeps, self.h)
 
+    def outputs(self) -> tuple[float, float, float, float]:
+        """(position, velocity, p_1, p_2) in output units (rad or m, rad/s or m/s, Pa), read at once:
+        the same values as the properties below, for the plant's per-period truth and sample."""
+        x, v, p1, p2, _ = self.state.tolist()
+        return x / self.scale, v / self.scale, p1, p2
+
     @property
     def position(self) -> float:
         """Output position: gear angle in rad (slew) or stroke in m (pitch)."""

@@ -80,8 +80,8 @@ class Plant:
             self._sensor[name] = AxisSensor(name, self.sensor_params, self.seed)
         # What step() and _sample() touch per axis, gathered once (the offline loop's hot path):
         # the kernel's state and parameter vectors, sub-steps and length, the load table, the
-        # output scale, and the sensor (None when it is ideal: the measurement is the truth).
-        self._run = tuple((name, ax.state, ax.prm, ax.substeps, ax.h, self._load_table[name], ax.scale,
+        # axis's outputs, and the sensor (None when it is ideal: the measurement is the truth).
+        self._run = tuple((name, ax.state, ax.prm, ax.substeps, ax.h, self._load_table[name], ax.outputs,
                            None if self._sensor[name].ideal else self._sensor[name])
                           for name, ax in self._axis.items())
         self._axis_set = frozenset(self.axes)
@@ -127,11 +127,11 @@ class Plant:
         """True state per axis, keys = drillarm_msgs_py.types.GROUND_TRUTH_FIELDS."""
         out = {}
         k = self.k
-        for name, state, _, _, _, _, scale, _ in self._run:
-            x, v, p1, p2, _ = state.tolist()
+        for name, _, _, _, _, _, outputs, _ in self._run:
+            y, v, p1, p2 = outputs()
             out[name] = {
-                "position": x / scale,
-                "velocity": v / scale,
+                "position": y,
+                "velocity": v,
                 "applied_current": self.applied_current[name],
                 "external_load": self._external_load(name, k),
                 "p1": p1,
@@ -150,7 +150,7 @@ class Plant:
                              f"got {sorted(currents)}")
         u_max = self.params.valve.u_max
         applied = {}
-        clamped = None
+        clamped = []
         for name in self.axes:
             u = currents[name]
             if type(u) is not float:
@@ -161,12 +161,11 @@ class Plant:
             if not math.isfinite(u):
                 raise ValueError(f"{name}: valve current must be finite, got {u!r}")
             if u > u_max or u < -u_max:
-                clamped = [name] if clamped is None else clamped + [name]
+                clamped.append(name)
                 u = u_max if u > 0 else -u_max
             applied[name] = u
-        if clamped is not None:
-            for name in clamped:
-                self.clamp_count[name] += 1
+        for name in clamped:
+            self.clamp_count[name] += 1
         k = self.k
         advance = _advance
         for name, state, prm, substeps, h, tab, _, _ in self._run:
@@ -181,11 +180,11 @@ class Plant:
 
     def _sample(self) -> None:
         meas = {}
-        for name, state, _, _, _, _, scale, sensor in self._run:
-            x, _, p1, p2, _ = state.tolist()
-            # Measurement(x / scale, p1, p2) without the named tuple's Python-level __new__ (hot path)
-            meas[name] = (_new_tuple(Measurement, (x / scale, p1, p2, True)) if sensor is None
-                          else sensor.sample(x / scale, p1, p2))
+        for name, _, _, _, _, _, outputs, sensor in self._run:
+            y, _, p1, p2 = outputs()
+            # Measurement(y, p1, p2) without the named tuple's Python-level __new__ (hot path)
+            meas[name] = (_new_tuple(Measurement, (y, p1, p2, True)) if sensor is None
+                          else sensor.sample(y, p1, p2))
         self._meas = meas
 
     def axis(self, name: str) -> HydraulicAxis:
