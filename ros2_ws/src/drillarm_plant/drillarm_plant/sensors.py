@@ -38,7 +38,7 @@ class Measurement(NamedTuple):
 
     A named tuple rather than a frozen dataclass: one is made per axis and period on the
     offline loop's hot path, and a frozen dataclass is several times slower to construct
-    (figures: README, "The offline loop")."""
+    (figures: README, "The offline loop's Python")."""
 
     position: float
     """Measured position: gear angle in rad (slew) or stroke in m (pitch)."""
